@@ -1,0 +1,86 @@
+"""Throughput benchmark of the UWB link tracer on one core (run: ``python benchmarks/bench_tracer.py``).
+
+Geometry (metres, world frame, z up): a 20 m × 20 m building with 4 outer walls 0.2 m thick and
+3 m high, 5 interior walls (three 0.1 m partitions, two 0.3 m walls), three racks (one rotated),
+6 anchors at z 2.5–2.9 m near the corners and mid-walls, tags at z 1.5 m on a regular floor grid.
+Prints links/s (best of several repeats, JIT warm-up excluded) and the link-class mix. The kernel
+is single-threaded (plain ``@njit``, no ``prange``), so the figure is one core's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from forktrack.scene import build_scene, trace_links
+from forktrack.streams import LINK_CLASS_NAMES
+
+WALLS = [
+    # outer walls, centre lines on the 20 m square, extended by t/2 so the corners close
+    (-0.1, 0.0, 20.1, 0.0, 0.2, 3.0),
+    (20.0, -0.1, 20.0, 20.1, 0.2, 3.0),
+    (20.1, 20.0, -0.1, 20.0, 0.2, 3.0),
+    (0.0, 20.1, 0.0, -0.1, 0.2, 3.0),
+    # interior: partitions 0.1 m, walls 0.3 m (with door gaps)
+    (8.0, 0.1, 8.0, 12.0, 0.1, 3.0),
+    (0.1, 14.0, 6.0, 14.0, 0.1, 3.0),
+    (4.0, 14.0, 4.0, 19.9, 0.1, 3.0),
+    (12.0, 10.0, 19.9, 10.0, 0.3, 3.0),
+    (14.0, 13.0, 14.0, 19.9, 0.3, 3.0),
+]
+BOXES = [
+    # racks (cx, cy, size_x, size_y, yaw, height)
+    (15.0, 3.5, 6.0, 1.2, 0.0, 2.5),
+    (15.0, 6.5, 6.0, 1.2, 0.0, 2.5),
+    (4.0, 6.0, 3.0, 1.0, 0.5, 2.0),
+]
+ANCHORS = np.array(
+    [
+        [0.5, 0.5, 2.8],
+        [19.5, 0.5, 2.6],
+        [19.5, 19.5, 2.9],
+        [0.5, 19.5, 2.5],
+        [10.0, 0.5, 2.7],
+        [10.0, 19.5, 2.7],
+    ]
+)
+
+
+def tag_grid(step_m: float, z_m: float = 1.5) -> np.ndarray:
+    """(N, 3) tag positions on a square grid over the floor [m]."""
+    g = np.arange(0.5 * step_m, 20.0, step_m)
+    x, y = np.meshgrid(g, g, indexing="ij")
+    return np.column_stack([x.ravel(), y.ravel(), np.full(x.size, z_m)])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--step", type=float, default=0.04, help="tag grid step [m] (default 0.04)")
+    parser.add_argument("--max-range", type=float, default=14.0, help="max_range_m (default 14)")
+    parser.add_argument("--repeat", type=int, default=3, help="timed repeats (best is reported)")
+    args = parser.parse_args()
+
+    scene = build_scene(WALLS, BOXES)
+    tags = tag_grid(args.step)
+    t0 = time.perf_counter()
+    trace_links(scene, tags[:10], ANCHORS, max_range_m=args.max_range)
+    print(f"JIT warm-up (compile or cache load): {time.perf_counter() - t0:.2f} s")
+
+    best = np.inf
+    for _ in range(args.repeat):
+        t0 = time.perf_counter()
+        trace = trace_links(scene, tags, ANCHORS, max_range_m=args.max_range)
+        best = min(best, time.perf_counter() - t0)
+    n_links = trace.link_class.size
+    print(f"scene: {scene.n_walls} walls, {scene.n_boxes} boxes, {scene.n_faces} faces")
+    print(f"links: {n_links} ({tags.shape[0]} tag positions x {ANCHORS.shape[0]} anchors)")
+    print(f"best of {args.repeat}: {best:.3f} s -> {n_links / best:,.0f} links/s (one thread)")
+    counts = trace.class_counts()
+    mix = ", ".join(f"{name} {c / n_links:.1%}" for name, c in zip(LINK_CLASS_NAMES, counts, strict=True))
+    print(f"class mix: {mix}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,22 @@
+"""Scene geometry (walls, box obstacles) and the UWB link tracer (paper §3).
+
+Frames and units: world x, y on the floor, z up, metres (docs/conventions.md). See
+:mod:`forktrack.scene.building` for the prism geometry and :mod:`forktrack.scene.tracer` for the
+link classification rules and equations.
+"""
+
+from forktrack.scene.building import BOX, FACE_COLUMNS, PRISM_COLUMNS, WALL, Scene, build_scene
+from forktrack.scene.tracer import EPS_BOUNCE_M, EPS_CROSS_M, LinkTrace, trace_links
+
+__all__ = [
+    "BOX",
+    "EPS_BOUNCE_M",
+    "EPS_CROSS_M",
+    "FACE_COLUMNS",
+    "PRISM_COLUMNS",
+    "WALL",
+    "LinkTrace",
+    "Scene",
+    "build_scene",
+    "trace_links",
+]
