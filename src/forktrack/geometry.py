@@ -16,9 +16,10 @@ from numba import njit
 @njit(cache=True)
 def wrap_angle(a: float) -> float:
     """Wrap an angle [rad] to (−π, π]."""
-    w = math.fmod(a + math.pi, 2.0 * math.pi)
+    two_pi = 2.0 * math.pi
+    w = (a + math.pi) - two_pi * math.floor((a + math.pi) / two_pi)  # in [0, 2π)
     if w <= 0.0:
-        w += 2.0 * math.pi
+        w += two_pi
     return w - math.pi
 
 
