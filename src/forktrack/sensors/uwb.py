@@ -1,0 +1,104 @@
+"""UWB two-way ranging: traced links → a :class:`~forktrack.streams.RangeStream`.
+
+Semantics of the 2020 gtec_uwb_plugin (paper §3), per cycle n and anchor m with propagation path
+length L [m] (the direct tag–anchor distance for LOS / NLOS-soft, the single-bounce path for
+NLOS-hard) and class c from the link tracer:
+
+    L'   = max(L + μ_c(L), 0)                 apparent distance (the NLOS-hard offset μ is 0)
+    r    = max(L' + σ_c(L') · z_r, 0)         range [m],   z_r ~ N(0, 1)
+    rss  = P_c(L') + σ_P,c(L') · z_p          RSS [dBm],   z_p ~ N(0, 1)
+
+and no measurement when c is OUT, or L > max_range_m, or rss < min_power_dbm (when the profile
+has a minimum power). The range is clamped at 0 m because a DW1000 time of flight cannot be
+negative; the clamp only bites for very short links with large spread.
+
+The profile is duck-typed (``forktrack.channel.ChannelProfile`` or a test fake): attributes
+``min_power_dbm: float | None`` and ``max_range_m: float``, and ``curves(link_class, d_m) ->
+(offset_m, range_sigma_m, rss_mean_dbm, rss_sigma_db)`` evaluated element-wise.
+
+Reproducibility: the two standard normals (z_r, z_p) are drawn for all N×M links in one call,
+whatever the classes are, so cutting or adding a link never shifts another link's draws.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..streams import LinkClass, RangeStream
+
+_OUT = int(LinkClass.OUT)
+
+
+def apparent_distance(profile, link_class: np.ndarray, path_m: np.ndarray) -> np.ndarray:
+    """L' = max(L + μ_c(L), 0) [m], element-wise.
+
+    The same formula as ``forktrack.channel.apparent_distance``; kept in this one helper so the
+    channel package's version can replace it. ``link_class`` must not contain OUT and ``path_m``
+    must be finite (the caller substitutes placeholders and masks those links afterwards).
+    """
+    offset_m = np.asarray(profile.curves(link_class, path_m)[0], dtype=float)
+    return np.maximum(path_m + offset_m, 0.0)
+
+
+def _check_shapes(t_cycle_s, anchor_ids, link_class, path_m) -> tuple[int, int]:
+    if t_cycle_s.ndim != 1 or anchor_ids.ndim != 1:
+        raise ValueError("t_cycle_s and anchor_ids must be 1-D")
+    n, m = t_cycle_s.shape[0], anchor_ids.shape[0]
+    for name, a in (("link_class", link_class), ("path_m", path_m)):
+        if a.shape != (n, m):
+            raise ValueError(f"{name} has shape {a.shape}, expected (cycles, anchors) = {(n, m)}")
+    return n, m
+
+
+def _draw_links(profile, lc: np.ndarray, path_m: np.ndarray, rng: np.random.Generator):
+    """Noisy (range_m, rss_dbm) for every link (placeholders where OUT / NaN), and the usable mask."""
+    usable = (lc != _OUT) & np.isfinite(path_m)
+    lc_eval = np.where(usable, lc, int(LinkClass.LOS))  # the curves never see OUT or NaN
+    path_eval = np.where(usable, path_m, 1.0)
+    z = rng.standard_normal((2, *lc.shape))  # drawn for all links: independent of cuts
+    d_app = apparent_distance(profile, lc_eval, path_eval)
+    _, sigma_m, rss_mean, rss_sigma = profile.curves(lc_eval, d_app)
+    range_m = np.maximum(d_app + np.maximum(np.asarray(sigma_m, float), 0.0) * z[0], 0.0)
+    rss_dbm = np.asarray(rss_mean, float) + np.maximum(np.asarray(rss_sigma, float), 0.0) * z[1]
+    keep = usable & (path_eval <= float(profile.max_range_m))
+    if profile.min_power_dbm is not None:
+        keep &= rss_dbm >= float(profile.min_power_dbm)
+    return range_m, rss_dbm, keep
+
+
+def simulate_ranges(
+    t_cycle_s: np.ndarray,
+    anchor_ids: np.ndarray,
+    link_class: np.ndarray,
+    path_m: np.ndarray,
+    profile,
+    rng: np.random.Generator,
+    *,
+    first_seq: int = 0,
+) -> RangeStream:
+    """Simulate the UWB ranges of N ranging cycles to M anchors (module docstring for the model).
+
+    Parameters: ``t_cycle_s`` (N,) cycle stamps [s]; ``anchor_ids`` (M,) ints; ``link_class``
+    (N, M) :class:`LinkClass` codes from the tracer; ``path_m`` (N, M) path lengths [m], NaN where
+    OUT; ``profile`` a channel profile; ``rng`` this sensor's generator.
+
+    Returns a RangeStream ordered by cycle, then by the order of ``anchor_ids``. ``seq`` is
+    ``first_seq + n`` for cycle n, shared by its ranges; cycles without any range still consume
+    their number. ``link_class`` is the true class of the link (a truth column).
+    Negative σ values from a profile are clamped to 0.
+    """
+    t_cycle_s = np.asarray(t_cycle_s, dtype=float)
+    anchor_ids = np.asarray(anchor_ids, dtype=np.int64)
+    lc = np.asarray(link_class).astype(np.int64)
+    path_m = np.asarray(path_m, dtype=float)
+    _check_shapes(t_cycle_s, anchor_ids, lc, path_m)
+    range_m, rss_dbm, keep = _draw_links(profile, lc, path_m, rng)
+    rows, cols = np.nonzero(keep)  # row-major: cycle, then anchor order
+    return RangeStream(
+        t_s=t_cycle_s[rows],
+        anchor_id=anchor_ids[cols],
+        range_m=range_m[rows, cols],
+        rss_dbm=rss_dbm[rows, cols],
+        seq=(int(first_seq) + rows).astype(np.int64),
+        link_class=lc[rows, cols],
+    )
