@@ -77,7 +77,10 @@ class Stream:
     @classmethod
     def empty(cls) -> Self:
         return cls(
-            **{f.name: np.zeros(0, dtype=np.int64 if f.name in cls.INT_COLUMNS else float) for f in fields(cls)}
+            **{
+                f.name: np.zeros(0, dtype=np.int64 if f.name in cls.INT_COLUMNS else float)
+                for f in fields(cls)
+            }
         )
 
     def columns(self) -> dict[str, np.ndarray]:

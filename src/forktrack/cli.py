@@ -1,0 +1,138 @@
+"""The ``forktrack`` command line: thin commands over the library.
+
+Every user mistake surfaces as a :class:`~forktrack.errors.ForktrackError`; :func:`main` prints it
+on one line (``forktrack: error: <file>: <field>: <reason>``) and exits with status 2. Usage errors
+(unknown option, missing argument) also exit 2, as click does. Ctrl-C exits 130.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from . import __version__
+from .errors import ForktrackError
+
+app = typer.Typer(
+    name="forktrack",
+    help="Simulate and evaluate multi-sensor (UWB, IMU, optical flow) forklift tracking indoors.",
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+
+ScenarioArg = Annotated[
+    str, typer.Argument(help="A scenario YAML file or a built-in name (see `scenarios`).")
+]
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"forktrack {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit.")
+    ] = False,
+) -> None:
+    """forktrack: UWB / IMU / optical-flow forklift tracking simulator and evaluator."""
+
+
+@app.command("scenarios")
+def scenarios_cmd() -> None:
+    """List the built-in scenarios."""
+    from .scenario import builtin_scenario_names, load_scenario
+    from .simulation import command_log
+
+    for name in builtin_scenario_names():
+        loaded = load_scenario(name, check_route=False)
+        scn = loaded.scenario
+        xmin, ymin, xmax, ymax = scn.building.bounds
+        dur = command_log(loaded).duration_s
+        typer.echo(
+            f"{name:<12} {xmax - xmin:.0f} m x {ymax - ymin:.0f} m, {len(scn.anchors)} anchors, "
+            f"route {dur:.0f} s — {scn.description}"
+        )
+
+
+def _parse_xy(text: str, option: str) -> tuple[float, float]:
+    parts = text.split(",")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        x, y = (float(p) for p in parts)
+    except ValueError:
+        raise ForktrackError(f"expected X,Y in metres, got {text!r}", field=option) from None
+    if not all(map(lambda v: v == v and abs(v) != float("inf"), (x, y))):
+        raise ForktrackError(f"coordinates must be finite, got {text!r}", field=option)
+    return x, y
+
+
+@app.command("links")
+def links_cmd(
+    scenario: ScenarioArg,
+    at: Annotated[str, typer.Option("--at", help="Tag position X,Y [m] (world frame).")],
+    z: Annotated[
+        float | None, typer.Option("--z", help="Tag height [m]; default: the vehicle's tag height.")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+) -> None:
+    """Classify the link from a tag position to every anchor (LOS / NLOS-soft / NLOS-hard / out)."""
+    from .commands.links import link_report
+
+    x, y = _parse_xy(at, "--at")
+    report = link_report(scenario, x, y, z)
+    if as_json:
+        typer.echo(json.dumps(report, indent=2))
+        return
+    typer.echo(f"{report['scenario']}: tag at ({x:g}, {y:g}, {report['tag']['z']:g}) m")
+    typer.echo(f"{'anchor':>6}  {'class':<9}  {'distance_m':>10}  {'path_m':>8}")
+    for a in report["anchors"]:
+        path = "-" if a["path_m"] is None else f"{a['path_m']:.3f}"
+        typer.echo(f"{a['id']:>6}  {a['class']:<9}  {a['distance_m']:>10.3f}  {path:>8}")
+
+
+@app.command("simulate")
+def simulate_cmd(
+    scenario: ScenarioArg,
+    out: Annotated[Path, typer.Option("--out", help="Output directory (created).")],
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of this run's random draws.")] = 0,
+    profile: Annotated[
+        str | None, typer.Option("--profile", help="Channel profile name or file (default: the scenario's).")
+    ] = None,
+) -> None:
+    """Replay the scenario's route once and write truth, sensor streams and a scene picture."""
+    from .commands.simulate import simulate_to_dir
+
+    written = simulate_to_dir(scenario, out, seed=seed, profile=profile)
+    typer.echo(f"wrote {len(written)} files to {out}: " + ", ".join(p.name for p in written))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: run the CLI and map errors to one line and an exit status."""
+    try:
+        app(args=argv, standalone_mode=False)
+    except ForktrackError as exc:
+        typer.echo(f"forktrack: error: {exc}", err=True)
+        return exc.exit_code
+    except typer.Exit as exc:
+        return exc.exit_code
+    except typer.exceptions.TyperException as exc:  # usage errors (typer's vendored click)
+        exc.show()
+        return exc.exit_code
+    except (KeyboardInterrupt, typer.Abort):
+        typer.echo("forktrack: interrupted", err=True)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,95 @@
+"""``forktrack simulate``: one replay of a scenario written as a run directory.
+
+A run directory holds ``truth.csv``, ``ranges.csv``, ``imu.csv``, ``flow.csv``, ``anchors.csv``,
+``meta.json`` (what the locator needs to know about the vehicle and the channel profile) and the
+scene picture ``scene.png`` / ``scene.svg``. Every file is written atomically.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..channel import get_profile
+from ..io.atomic import atomic_write_text
+from ..io.csv_logs import write_anchors_csv, write_stream_csv
+from ..report import FloorPlan, plot_scene
+from ..scenario import LoadedScenario, load_scenario
+from ..simulation import SimulatedRun, simulate_run
+
+RUN_FORMAT = "forktrack-run"
+RUN_FORMAT_VERSION = 1
+
+
+def run_meta(loaded: LoadedScenario, run: SimulatedRun, seed: int) -> dict:
+    """The run's metadata: vehicle geometry, rates and the profile that simulated the ranges."""
+    scn = loaded.scenario
+    v = scn.vehicle
+    return {
+        "format": RUN_FORMAT,
+        "version": RUN_FORMAT_VERSION,
+        "forktrack": __version__,
+        "scenario": scn.name,
+        "seed": seed,
+        "profile": run.profile.name,
+        "tag_id": scn.sensors.uwb.tag_id,
+        "tag_z_m": v.tag_height_m,
+        "tag_lever_arm_m": list(v.tag_lever_arm_m),
+        "flow_lever_arm_m": list(v.flow_lever_arm_m),
+        "flow_height_m": v.flow_height_m,
+        "imu_lever_arm_m": list(v.imu_lever_arm_m),
+        "rates_hz": {
+            "step": scn.simulation.step_hz,
+            "uwb": scn.sensors.uwb.rate_hz,
+            "imu": scn.sensors.imu.rate_hz,
+            "flow": scn.sensors.flow.rate_hz,
+        },
+        "duration_s": float(run.truth.t_s[-1]),
+        "counts": {"ranges": len(run.ranges), "imu": len(run.imu), "flow": len(run.flow)},
+    }
+
+
+def floor_of(loaded: LoadedScenario) -> FloorPlan:
+    """Plain floor-plan data for the figures: walls, boxes and anchors."""
+    scn = loaded.scenario
+    return FloorPlan(
+        walls=[(*w.start, *w.end, w.thickness_m) for w in scn.building.walls],
+        boxes=[(*o.center, *o.size, float(np.deg2rad(o.yaw_deg))) for o in scn.building.obstacles],
+        anchors=[(a.id, a.x, a.y) for a in scn.anchors],
+    )
+
+
+def write_scene_picture(loaded: LoadedScenario, run: SimulatedRun, path: Path) -> None:
+    truth = run.truth
+    plot_scene(
+        floor_of(loaded),
+        np.column_stack([truth.x_m, truth.y_m]),
+        run.cycle_tag_xyz[:, :2],
+        run.links.link_class,
+        run.anchors.positions()[:, :2],
+        path,
+        f"{loaded.name}: anchor link states along the route",
+        anchor_ids=[int(i) for i in run.anchors.anchor_id],
+    )
+
+
+def simulate_to_dir(scenario: str, out: Path, *, seed: int, profile: str | None = None) -> list[Path]:
+    """Simulate one run and write it to ``out``; returns the files written."""
+    loaded = load_scenario(scenario)
+    prof = get_profile(profile) if profile is not None else None
+    run = simulate_run(loaded, seed, profile=prof)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, stream in (("truth", run.truth), ("ranges", run.ranges), ("imu", run.imu), ("flow", run.flow)):
+        write_stream_csv(stream, out / f"{name}.csv")
+        written.append(out / f"{name}.csv")
+    write_anchors_csv(run.anchors, out / "anchors.csv")
+    written.append(out / "anchors.csv")
+    atomic_write_text(out / "meta.json", json.dumps(run_meta(loaded, run, seed), indent=2) + "\n")
+    written.append(out / "meta.json")
+    write_scene_picture(loaded, run, out / "scene")
+    written += [out / "scene.png", out / "scene.svg"]
+    return written

@@ -1,0 +1,408 @@
+"""Scenario files: the schema (pydantic v2 models) and loading with one-line errors.
+
+This is the one place for the rules of user input. A scenario is a YAML file with the top-level
+keys ``name``, ``description``, ``building``, ``anchors``, ``vehicle``, ``sensors``, ``route``,
+``campaign``, ``simulation`` and ``survey`` (docs/scenario.md documents every key with units and
+defaults). Units are SI; angles in files are degrees where the key says ``_deg``.
+
+Every mistake — unknown key, wrong type, negative thickness, duplicate anchor id, anchor outside
+the building, a route that leaves the building, an unreadable file — is raised as a
+:class:`~forktrack.errors.ScenarioError` whose message is ``<file>: <field path>: <reason>``.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import cached_property
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from .errors import ForktrackError, ScenarioError
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Point2 = tuple[Finite, Finite]
+LinkLabel = Literal["los", "nlos_soft", "nlos_hard", "out"]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+# ----------------------------------------------------------------------------------------- building
+class Wall(_Model):
+    """A wall: the centre segment ``start``→``end`` [m] extruded ±thickness/2, from the floor up."""
+
+    start: Point2
+    end: Point2
+    thickness_m: Positive = 0.2
+    height_m: Positive = 3.0
+
+    @model_validator(mode="after")
+    def _non_degenerate(self) -> Wall:
+        if math.dist(self.start, self.end) <= 1e-9:
+            raise ValueError("wall start and end coincide (zero-length wall)")
+        return self
+
+
+class Obstacle(_Model):
+    """A box obstacle (rack, machine, stacked pallets): centre [m], size [m], yaw [deg], height [m]."""
+
+    name: str = ""
+    center: Point2
+    size: tuple[Positive, Positive]
+    yaw_deg: Finite = 0.0
+    height_m: Positive = 2.0
+
+
+class Building(_Model):
+    walls: list[Wall] = Field(min_length=1)
+    obstacles: list[Obstacle] = []
+
+    @cached_property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(xmin, ymin, xmax, ymax) [m] of the wall centre lines: the building's extent."""
+        xs = [p[0] for w in self.walls for p in (w.start, w.end)]
+        ys = [p[1] for w in self.walls for p in (w.start, w.end)]
+        return min(xs), min(ys), max(xs), max(ys)
+
+
+class Anchor(_Model):
+    """A UWB anchor: id (gtec_msgs/Ranging.anchorId is int16) and world position [m]."""
+
+    id: Annotated[int, Field(ge=0, le=32767)]
+    x: Finite
+    y: Finite
+    z: Finite
+
+
+# ------------------------------------------------------------------------------------------ vehicle
+class Pose2(_Model):
+    x: Finite
+    y: Finite
+    yaw_deg: Finite = 0.0
+
+
+class VehicleLimits(_Model):
+    max_speed_mps: Positive = 2.0
+    max_accel_mps2: Positive = 1.0
+    max_yaw_rate_radps: Positive = 1.0
+    max_yaw_accel_radps2: Positive = 2.0
+
+
+class Vehicle(_Model):
+    """The forklift: start pose, sensor placement (body frame: x forward, y left) and limits."""
+
+    start: Pose2
+    tag_lever_arm_m: Point2 = (0.0, 0.0)
+    tag_height_m: Positive = 1.5
+    flow_lever_arm_m: Point2 = (0.0, 1.0)
+    flow_height_m: Positive = 0.5
+    imu_lever_arm_m: Point2 = (0.0, 0.0)
+    footprint_radius_m: NonNegative = 0.5
+    limits: VehicleLimits = VehicleLimits()
+
+
+# ------------------------------------------------------------------------------------------ sensors
+class UwbSensor(_Model):
+    rate_hz: Positive = 10.0
+    tag_id: Annotated[int, Field(ge=0, le=32767)] = 0
+    profile: str = "gtec-2020"
+    nlos_soft_max_thickness_m: Positive = 0.25
+    max_range_m: Positive | None = None
+
+
+class ImuSensor(_Model):
+    """Gazebo's IMU noise model with the paper's parameters (§6.2.2) as defaults."""
+
+    rate_hz: Positive = 100.0
+    accel_noise_mean_mps2: Finite = 0.0
+    accel_noise_sigma_mps2: NonNegative = 1.7e-2
+    accel_bias_mean_mps2: Finite = 0.1
+    accel_bias_sigma_mps2: NonNegative = 0.01
+    gyro_noise_mean_radps: Finite = 0.0
+    gyro_noise_sigma_radps: NonNegative = 2e-4
+    gyro_bias_mean_radps: Finite = 7.5e-6
+    gyro_bias_sigma_radps: NonNegative = 8e-7
+    yaw_noise_sigma_rad: NonNegative = 0.01
+    gravity_mps2: Positive = 9.8
+
+
+class FloorZone(_Model):
+    """An axis-aligned floor patch [m] whose texture gives the flow camera this quality (0–255)."""
+
+    x_min: Finite
+    y_min: Finite
+    x_max: Finite
+    y_max: Finite
+    quality: Annotated[int, Field(ge=0, le=255)]
+
+    @model_validator(mode="after")
+    def _ordered(self) -> FloorZone:
+        if not (self.x_max > self.x_min and self.y_max > self.y_min):
+            raise ValueError("zone needs x_max > x_min and y_max > y_min")
+        return self
+
+
+class FlowSensor(_Model):
+    """PX4Flow-style optical flow (noise on the integrated angular flow, quality by floor zone)."""
+
+    rate_hz: Positive = 20.0
+    noise_sigma_rad: NonNegative = 1e-3
+    distance_noise_sigma_m: NonNegative = 0.002
+    floor_quality: Annotated[int, Field(ge=0, le=255)] = 200
+    fail_below_quality: Annotated[int, Field(ge=0, le=255)] = 50
+    zones: list[FloorZone] = []
+
+
+class Sensors(_Model):
+    uwb: UwbSensor = UwbSensor()
+    imu: ImuSensor = ImuSensor()
+    flow: FlowSensor = FlowSensor()
+
+
+# -------------------------------------------------------------------------------- route, campaign
+class Actuation(_Model):
+    """Per-replay actuation noise (Monte Carlo replays differ as Gazebo's physics does)."""
+
+    speed_scale_sigma: NonNegative = 0.01
+    yaw_rate_scale_sigma: NonNegative = 0.01
+    speed_noise_sigma_mps: NonNegative = 0.01
+    yaw_rate_noise_sigma_radps: NonNegative = 0.01
+
+
+class Route(_Model):
+    """Either ``commands`` (route DSL lines, docs/routes.md) or ``log`` (a teleop command-log CSV,
+    path relative to the scenario file)."""
+
+    commands: list[str] | None = None
+    log: str | None = None
+    command_hz: Positive = 10.0
+    actuation: Actuation = Actuation()
+
+    @model_validator(mode="after")
+    def _one_source(self) -> Route:
+        if (self.commands is None) == (self.log is None):
+            raise ValueError("give exactly one of 'commands' or 'log'")
+        if self.commands is not None and not self.commands:
+            raise ValueError("'commands' is empty")
+        return self
+
+
+class Campaign(_Model):
+    runs: Annotated[int, Field(ge=1)] = 100
+    configs: list[str] = ["uwb", "uwb+imu", "uwb+imu+flow"]
+    seed: Annotated[int, Field(ge=0)] = 2019
+
+
+class Simulation(_Model):
+    step_hz: Annotated[float, Field(ge=100, allow_inf_nan=False)] = 200.0
+
+
+class SurveyPoint(_Model):
+    """A static tag position of a measurement campaign with the link class expected to each anchor."""
+
+    x: Finite
+    y: Finite
+    z: Finite | None = None
+    expected: dict[int, LinkLabel] = {}
+
+
+class Scenario(_Model):
+    name: str = Field(min_length=1)
+    description: str = ""
+    building: Building
+    anchors: list[Anchor] = Field(min_length=1)
+    vehicle: Vehicle
+    sensors: Sensors = Sensors()
+    route: Route
+    campaign: Campaign = Campaign()
+    simulation: Simulation = Simulation()
+    survey: list[SurveyPoint] = []
+
+    @field_validator("anchors")
+    @classmethod
+    def _unique_ids(cls, anchors: list[Anchor]) -> list[Anchor]:
+        seen: set[int] = set()
+        for a in anchors:
+            if a.id in seen:
+                raise ValueError(f"duplicate anchor id {a.id}")
+            seen.add(a.id)
+        return anchors
+
+    @model_validator(mode="after")
+    def _cross_checks(self) -> Scenario:
+        xmin, ymin, xmax, ymax = self.building.bounds
+        tol = 1e-9
+        for i, a in enumerate(self.anchors):
+            if not (xmin - tol <= a.x <= xmax + tol and ymin - tol <= a.y <= ymax + tol):
+                raise _FieldError(
+                    f"anchors[{i}]",
+                    f"anchor {a.id} at ({a.x}, {a.y}) is outside the building "
+                    f"[{xmin}, {xmax}] x [{ymin}, {ymax}] m",
+                )
+        s = self.vehicle.start
+        if not (xmin < s.x < xmax and ymin < s.y < ymax):
+            raise _FieldError("vehicle.start", f"start ({s.x}, {s.y}) is outside the building")
+        step = self.simulation.step_hz
+        for name in ("uwb", "imu", "flow"):
+            rate = getattr(self.sensors, name).rate_hz
+            ratio = step / rate
+            if rate > step or abs(ratio - round(ratio)) > 1e-9:
+                raise _FieldError(
+                    f"sensors.{name}.rate_hz",
+                    f"{rate} Hz must divide the simulation step rate {step} Hz",
+                )
+        unknown = {aid for p in self.survey for aid in p.expected} - {a.id for a in self.anchors}
+        if unknown:
+            raise _FieldError("survey", f"unknown anchor id(s) {sorted(unknown)}")
+        return self
+
+    def anchor_ids(self) -> list[int]:
+        return [a.id for a in self.anchors]
+
+
+class _FieldError(ValueError):
+    """A cross-field check that knows the field path it concerns."""
+
+    def __init__(self, field: str, reason: str):
+        super().__init__(reason)
+        self.field = field
+        self.reason = reason
+
+
+# -------------------------------------------------------------------------------------- loading
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that rejects a mapping with a repeated key (PyYAML keeps the last silently)."""
+
+
+def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
+    seen = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", key_node.start_mark)
+        seen.add(key)
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def read_yaml(path: Path, error: type[ForktrackError] = ScenarioError) -> object:
+    """Parse a YAML file (unique keys enforced); unreadable or malformed files raise ``error``."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise error(f"cannot read file ({exc.strerror or exc})", file=path) from None
+    except UnicodeDecodeError:
+        raise error("not a UTF-8 text file", file=path) from None
+    try:
+        return yaml.load(text, Loader=_UniqueKeyLoader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "yaml"
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise error(f"invalid YAML: {problem}", file=path, field=where) from None
+
+
+def format_loc(loc: tuple) -> str:
+    """Pydantic error location → ``building.walls[2].thickness_m``."""
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif part in ("function-after", "function-before") or str(part).startswith("function-"):
+            continue
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "<root>"
+
+
+def _validation_error(exc: ValidationError, path: Path) -> ScenarioError:
+    err = exc.errors()[0]
+    ctx_err = (err.get("ctx") or {}).get("error")
+    if isinstance(ctx_err, _FieldError):
+        return ScenarioError(ctx_err.reason, file=path, field=ctx_err.field)
+    loc = format_loc(tuple(err["loc"]))
+    kind = err["type"]
+    if kind == "extra_forbidden":
+        reason = "unknown key"
+    elif kind == "missing":
+        reason = "required key is missing"
+    else:
+        reason = err["msg"].removeprefix("Value error, ")
+        if "input" in err and kind not in ("value_error",) and not isinstance(err["input"], dict | list):
+            reason += f" (got {err['input']!r})"
+    more = len(exc.errors()) - 1
+    if more:
+        reason += f" (and {more} more problem{'s' if more > 1 else ''})"
+    return ScenarioError(reason, file=path, field=loc)
+
+
+BUILTIN_PACKAGE = "forktrack.scenarios"
+
+
+def builtin_scenario_names() -> list[str]:
+    """Names of the scenarios shipped inside the package (``forktrack scenarios``)."""
+    root = resources.files(BUILTIN_PACKAGE)
+    return sorted(p.name.removesuffix(".yaml") for p in root.iterdir() if p.name.endswith(".yaml"))
+
+
+def scenario_path(name_or_path: str | Path) -> Path:
+    """A scenario argument → file path: an existing file, else a built-in name."""
+    p = Path(name_or_path)
+    if p.exists():
+        return p
+    names = builtin_scenario_names()
+    if str(name_or_path) in names:
+        return Path(str(resources.files(BUILTIN_PACKAGE) / f"{name_or_path}.yaml"))
+    if p.suffix in (".yaml", ".yml") or p.parent != Path("."):
+        raise ScenarioError("no such file", file=p)
+    raise ScenarioError(
+        f"unknown scenario {str(name_or_path)!r}: not a file and not a built-in ({', '.join(names)})"
+    )
+
+
+def parse_scenario(data: object, path: Path) -> Scenario:
+    """Validate already-parsed YAML data (``path`` is only used in messages)."""
+    if not isinstance(data, dict):
+        raise ScenarioError("the file must hold a mapping of scenario keys", file=path)
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise _validation_error(exc, path) from None
+
+
+def load_scenario(name_or_path: str | Path, *, check_route: bool = True) -> LoadedScenario:
+    """Read, validate and (by default) check that the route stays inside the building."""
+    path = scenario_path(name_or_path)
+    scn = parse_scenario(read_yaml(path), path)
+    loaded = LoadedScenario(scenario=scn, path=path)
+    if check_route:
+        from .simulation import check_route_inside
+
+        check_route_inside(loaded)
+    return loaded
+
+
+class LoadedScenario(BaseModel):
+    """A validated scenario and the file it came from (relative route logs resolve against it)."""
+
+    model_config = ConfigDict(frozen=True, arbitrary_types_allowed=True)
+
+    scenario: Scenario
+    path: Path
+
+    @property
+    def name(self) -> str:
+        return self.scenario.name
+
+    def resolve(self, relative: str) -> Path:
+        p = Path(relative)
+        return p if p.is_absolute() else self.path.parent / p
