@@ -1,6 +1,10 @@
 """Throughput benchmark of the UWB link tracer on one core (run: ``python benchmarks/bench_tracer.py``).
 
-Geometry (metres, world frame, z up): a 20 m × 20 m building with 4 outer walls 0.2 m thick and
+By default the geometry is the built-in ``scenario-a`` (``--scenario NAME`` for another built-in or
+a scenario file): its walls, racks and anchors, tags at the tag height on a floor grid over the
+building and, separately, at the UWB cycles of its route. ``--synthetic`` uses the geometry below.
+
+Synthetic geometry (metres, world frame, z up): a 20 m × 20 m building with 4 outer walls 0.2 m thick and
 3 m high, 5 interior walls (three 0.1 m partitions, two 0.3 m walls), three racks (one rotated),
 6 anchors at z 2.5–2.9 m near the corners and mid-walls, tags at z 1.5 m on a regular floor grid.
 Prints links/s (best of several repeats, JIT warm-up excluded) and the link-class mix. The kernel
@@ -48,11 +52,38 @@ ANCHORS = np.array(
 )
 
 
-def tag_grid(step_m: float, z_m: float = 1.5) -> np.ndarray:
+def tag_grid(step_m: float, z_m: float = 1.5, bounds=(0.0, 0.0, 20.0, 20.0)) -> np.ndarray:
     """(N, 3) tag positions on a square grid over the floor [m]."""
-    g = np.arange(0.5 * step_m, 20.0, step_m)
-    x, y = np.meshgrid(g, g, indexing="ij")
+    xmin, ymin, xmax, ymax = bounds
+    gx = np.arange(xmin + 0.5 * step_m, xmax, step_m)
+    gy = np.arange(ymin + 0.5 * step_m, ymax, step_m)
+    x, y = np.meshgrid(gx, gy, indexing="ij")
     return np.column_stack([x.ravel(), y.ravel(), np.full(x.size, z_m)])
+
+
+def scenario_geometry(name: str, step_m: float):
+    """Scene, anchors (M, 3), floor-grid tags and route tags (UWB cycles) of a scenario."""
+    from forktrack.scenario import load_scenario
+    from forktrack.simulation import anchors_of, effective_profile, nominal_truth, scene_of, trace_route
+
+    loaded = load_scenario(name)
+    scn = loaded.scenario
+    grid = tag_grid(step_m, scn.vehicle.tag_height_m, scn.building.bounds)
+    _, route_tags, _ = trace_route(scn, nominal_truth(loaded), effective_profile(scn))
+    return scene_of(scn), anchors_of(scn).positions(), grid, route_tags
+
+
+def time_trace(scene, tags, anchors, max_range_m: float, repeat: int, label: str) -> None:
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        trace = trace_links(scene, tags, anchors, max_range_m=max_range_m)
+        best = min(best, time.perf_counter() - t0)
+    n_links = trace.link_class.size
+    counts = trace.class_counts()
+    mix = ", ".join(f"{name} {c / n_links:.1%}" for name, c in zip(LINK_CLASS_NAMES, counts, strict=True))
+    print(f"{label}: {n_links} links ({tags.shape[0]} tag positions x {anchors.shape[0]} anchors)")
+    print(f"  best of {repeat}: {best:.3f} s -> {n_links / best:,.0f} links/s (one thread); mix: {mix}")
 
 
 def main() -> None:
@@ -60,26 +91,25 @@ def main() -> None:
     parser.add_argument("--step", type=float, default=0.04, help="tag grid step [m] (default 0.04)")
     parser.add_argument("--max-range", type=float, default=14.0, help="max_range_m (default 14)")
     parser.add_argument("--repeat", type=int, default=3, help="timed repeats (best is reported)")
+    parser.add_argument("--scenario", default="scenario-a", help="built-in name or scenario file")
+    parser.add_argument("--synthetic", action="store_true", help="use the synthetic 20 m hall instead")
     args = parser.parse_args()
 
-    scene = build_scene(WALLS, BOXES)
-    tags = tag_grid(args.step)
+    if args.synthetic:
+        scene, anchors, tags, route_tags = build_scene(WALLS, BOXES), ANCHORS, tag_grid(args.step), None
+        label = "synthetic hall"
+    else:
+        scene, anchors, tags, route_tags = scenario_geometry(args.scenario, args.step)
+        label = args.scenario
     t0 = time.perf_counter()
-    trace_links(scene, tags[:10], ANCHORS, max_range_m=args.max_range)
+    trace_links(scene, tags[:10], anchors, max_range_m=args.max_range)
     print(f"JIT warm-up (compile or cache load): {time.perf_counter() - t0:.2f} s")
-
-    best = np.inf
-    for _ in range(args.repeat):
-        t0 = time.perf_counter()
-        trace = trace_links(scene, tags, ANCHORS, max_range_m=args.max_range)
-        best = min(best, time.perf_counter() - t0)
-    n_links = trace.link_class.size
-    print(f"scene: {scene.n_walls} walls, {scene.n_boxes} boxes, {scene.n_faces} faces")
-    print(f"links: {n_links} ({tags.shape[0]} tag positions x {ANCHORS.shape[0]} anchors)")
-    print(f"best of {args.repeat}: {best:.3f} s -> {n_links / best:,.0f} links/s (one thread)")
-    counts = trace.class_counts()
-    mix = ", ".join(f"{name} {c / n_links:.1%}" for name, c in zip(LINK_CLASS_NAMES, counts, strict=True))
-    print(f"class mix: {mix}")
+    print(f"scene {label}: {scene.n_walls} walls, {scene.n_boxes} boxes, {scene.n_faces} faces")
+    time_trace(scene, tags, anchors, args.max_range, args.repeat, "floor grid")
+    if route_tags is not None:
+        reps = max(1, 1_000_000 // (route_tags.shape[0] * anchors.shape[0]))
+        tiled = np.tile(route_tags, (reps, 1))
+        time_trace(scene, tiled, anchors, args.max_range, args.repeat, f"route cycles x {reps}")
 
 
 if __name__ == "__main__":
