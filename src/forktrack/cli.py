@@ -116,10 +116,57 @@ def simulate_cmd(
     typer.echo(f"wrote {len(written)} files to {out}: " + ", ".join(p.name for p in written))
 
 
+def _configs(text: str) -> list[str]:
+    return [c.strip() for c in text.split(",") if c.strip()]
+
+
+@app.command("campaign")
+def campaign_cmd(
+    scenarios: Annotated[list[str], typer.Argument(help="Scenario files or built-in names.")],
+    out: Annotated[Path, typer.Option("--out", help="Output directory (created).")],
+    runs: Annotated[int, typer.Option("--runs", min=1, help="Monte Carlo replays per scenario.")] = 100,
+    configs: Annotated[
+        str, typer.Option("--configs", help="Comma-separated locator configurations.")
+    ] = "uwb,uwb+imu,uwb+imu+flow",
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Root seed of the campaign.")] = 2019,
+    workers: Annotated[int, typer.Option("--workers", min=1, help="Worker processes.")] = 2,
+    no_bias_correction: Annotated[
+        bool, typer.Option("--no-bias-correction", help="Feed raw ranges (no profile range-bias correction).")
+    ] = False,
+) -> None:
+    """Replay routes N times, run every configuration on the same streams, write summary and report."""
+    from .commands.campaign import campaign_to_dir, summary_table
+
+    _, summary, wall = campaign_to_dir(
+        scenarios, out, runs=runs, configs=_configs(configs), seed=seed, workers=workers,
+        bias_correction=not no_bias_correction,
+    )  # fmt: skip
+    typer.echo(summary_table(summary))
+    typer.echo(f"wrote {out}/summary.json, runs.csv, report.md and figures in {wall:.1f} s")
+
+
+@app.command("paper")
+def paper_cmd(
+    out: Annotated[Path, typer.Option("--out", help="Output directory (created).")] = Path("paper-out"),
+    runs: Annotated[int, typer.Option("--runs", min=1, help="Monte Carlo replays per scenario.")] = 100,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Root seed of the campaign.")] = 2019,
+    workers: Annotated[int, typer.Option("--workers", min=1, help="Worker processes.")] = 2,
+) -> None:
+    """The paper's §7: scenarios A and B x 100 runs x (uwb, uwb+imu, uwb+imu+flow), with the report."""
+    from .commands.campaign import PAPER_CONFIGS, PAPER_SCENARIOS, campaign_to_dir, summary_table
+
+    _, summary, wall = campaign_to_dir(
+        PAPER_SCENARIOS, out, runs=runs, configs=PAPER_CONFIGS, seed=seed, workers=workers
+    )
+    typer.echo(summary_table(summary))
+    typer.echo(f"wrote {out}/report.md, summary.json, runs.csv and figures in {wall:.1f} s")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the CLI and map errors to one line and an exit status."""
     try:
-        app(args=argv, standalone_mode=False)
+        # in non-standalone mode typer returns the exit code of an Exit (Ctrl-C becomes Exit(130))
+        rv = app(args=argv, standalone_mode=False)
     except ForktrackError as exc:
         typer.echo(f"forktrack: error: {exc}", err=True)
         return exc.exit_code
@@ -129,9 +176,10 @@ def main(argv: list[str] | None = None) -> int:
         exc.show()
         return exc.exit_code
     except (KeyboardInterrupt, typer.Abort):
+        rv = 130
+    if rv == 130:
         typer.echo("forktrack: interrupted", err=True)
-        return 130
-    return 0
+    return rv if isinstance(rv, int) else 0
 
 
 if __name__ == "__main__":

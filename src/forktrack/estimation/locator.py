@@ -49,11 +49,13 @@ class LocatorConfig:
     yaw_accel_density: float = 0.5  #: white angular-acceleration spectral density [rad²/s³]
     range_sigma_m: float = 0.1  #: σ of a range [m] (per-row σ may be passed to run_locator)
     tag_z_m: float = 1.5  #: UWB tag height z̄ [m]
-    imu_accel_sigma_mps2: float = 0.1  #: σ of body specific force x/y [m/s²] (covers the 0.1 bias)
+    imu_accel_sigma_mps2: float = 0.5  #: σ of body specific force x/y [m/s²]: white 0.017 + an
+    #: unestimated bias of ~0.1 (Gazebo default) that is correlated in time, hence inflated
     imu_yaw_sigma_rad: float = 0.01  #: σ of the IMU yaw output [rad]
     imu_gyro_sigma_radps: float = 2e-3  #: σ of gyro z [rad/s]
     flow_lever_arm_m: tuple[float, float] = (0.0, 1.0)  #: flow camera position, body frame [m]
-    flow_velocity_sigma_mps: float = 0.05  #: σ of the flow camera's mean body velocity [m/s]
+    flow_velocity_sigma_mps: float = 0.02  #: σ of the flow camera's mean body velocity [m/s]
+    #: (the simulated PX4Flow: 1e-3 rad · h / Δt · 255/q ≈ 0.013 m/s at h 0.5 m, 20 Hz, q 200)
     flow_yaw_rate_sigma_radps: float = 0.01  #: σ of integrated_zgyro / Δt [rad/s]
     flow_min_quality: int = 1  #: flow rows with quality below this are skipped (0 = failed)
     init_velocity_sigma_mps: float = 2.0  #: initial σ of vx, vy [m/s]

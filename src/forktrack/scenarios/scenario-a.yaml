@@ -19,7 +19,7 @@ building:
     # a concrete dock wall south of anchor 2: the bounce surface of its NLOS-hard links
     - {start: [9.0, 2.0], end: [18.0, 2.0], thickness_m: 0.3, height_m: 3.0}
   obstacles:
-    - {name: rack-sw, center: [5.2, 5.2], size: [1.8, 0.6], yaw_deg: 45.0, height_m: 2.5}
+    - {name: rack-sw, center: [4.9, 7.0], size: [1.8, 0.6], yaw_deg: 90.0, height_m: 2.5}
     - {name: rack-row-north, center: [10.5, 14.3], size: [4.0, 0.8], yaw_deg: 0.0, height_m: 3.0}
 anchors:
   - {id: 1, x: 4.0, y: 4.0, z: 3.0}

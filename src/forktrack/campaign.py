@@ -1,0 +1,231 @@
+"""Monte Carlo campaigns (paper §6.3): replays × sensor configurations × scenarios, in parallel.
+
+Each run replays the scenario's route once — fresh actuation and sensor noise from the seed tree —
+simulates the streams once and feeds the *same* streams to every locator configuration, as the
+paper's second step did with its recorded ROS logs.
+
+Seed tree: run r of scenario s draws from ``SeedSequence(seed, spawn_key=(crc32(s), r))``: the
+streams of a run depend only on the campaign seed, the scenario name and the run index — not on
+the number of runs, the other scenarios or the number of worker processes.
+
+Evaluation: every configuration is scored at the same instants, the UWB cycles after the locator
+has initialised (the estimate right after each UWB update), against truth interpolated there; so
+a configuration that updates more often is not scored on more (easier) samples. MAE and its 95 %
+CI follow :func:`forktrack.metrics.summarize` (pooled MAE; Student-t interval of the per-run MAEs).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import zlib
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from .channel import ChannelProfile, invert_offset
+from .errors import ForktrackError
+from .estimation import SENSOR_CONFIGS, LocatorConfig, ObsKind, run_locator
+from .metrics import RunMetrics, heading_errors, position_errors, summarize
+from .scenario import LoadedScenario, Scenario, load_scenario
+from .simulation import SimulatedRun, simulate_run
+from .streams import LINK_CLASS_NAMES, LinkClass, RangeStream
+
+#: configurations whose state observes the heading (UWB alone cannot: paper §7)
+HEADING_SENSORS = frozenset({"imu", "flow"})
+
+
+def run_seed_sequence(seed: int, scenario_name: str, run: int) -> np.random.SeedSequence:
+    """The seed of one replay: independent of run count, scenario order and worker count."""
+    return np.random.SeedSequence(seed, spawn_key=(zlib.crc32(scenario_name.encode("utf-8")), run))
+
+
+def locator_config_for(scn: Scenario, base: LocatorConfig | None = None) -> LocatorConfig:
+    """The locator's vehicle geometry (tag height, flow lever arm) taken from the scenario."""
+    base = base or LocatorConfig()
+    return dataclasses.replace(
+        base, tag_z_m=scn.vehicle.tag_height_m, flow_lever_arm_m=tuple(scn.vehicle.flow_lever_arm_m)
+    )
+
+
+def correct_range_bias(ranges: RangeStream, profile: ChannelProfile) -> RangeStream:
+    """Paper §4.2 range-bias correction: each range r is replaced by the distance L that solves
+    L + offset_LOS(L) = r on the profile's LOS curve (the locator does not know a link's class,
+    so every range is corrected as LOS — what a deployed system does)."""
+    if len(ranges) == 0:
+        return ranges
+    los = np.full(len(ranges), int(LinkClass.LOS))
+    corrected = invert_offset(profile, los, ranges.range_m)
+    bad = ~np.isfinite(corrected)
+    corrected = np.where(bad, ranges.range_m, corrected)
+    return dataclasses.replace(ranges, range_m=np.asarray(corrected, dtype=float))
+
+
+@dataclass(frozen=True)
+class ConfigRun:
+    """One configuration's result on one run."""
+
+    errors_m: np.ndarray  #: position errors at the evaluation instants
+    heading_errors_rad: np.ndarray | None
+    metrics: RunMetrics
+    trajectory_xy: np.ndarray | None  #: (K, 2) estimates at the evaluation instants (kept runs only)
+    counts: dict[str, int]
+
+
+@dataclass(frozen=True)
+class RunResult:
+    scenario: str
+    run: int
+    link_counts: np.ndarray  #: (4,) link-cycles per class over all anchors
+    configs: dict[str, ConfigRun]
+    truth_xy: np.ndarray | None  #: (K, 2) truth at the simulation step (kept runs only)
+
+
+def evaluate_config(
+    run: SimulatedRun, ranges: RangeStream, config: str, cfg: LocatorConfig, keep: bool
+) -> ConfigRun:
+    """Run one locator configuration on a run's streams and score it against truth."""
+    est = run_locator(run.anchors, ranges, run.imu, run.flow, config, cfg)
+    truth = run.truth
+    at = est.sensor == int(ObsKind.RANGE)
+    t, x, y = est.t_s[at], est.x_m[at], est.y_m[at]
+    if t.shape[0] == 0:
+        raise ForktrackError(f"configuration {config!r} never initialised (no UWB cycle with >= 3 ranges)")
+    errors, mask = position_errors(t, x, y, truth.t_s, truth.x_m, truth.y_m)
+    heading = None
+    if SENSOR_CONFIGS[config] & HEADING_SENSORS:
+        heading, _ = heading_errors(t, est.yaw_rad[at], truth.t_s, truth.yaw_rad)
+    traj = np.column_stack([x[mask], y[mask]]) if keep else None
+    return ConfigRun(errors, heading, RunMetrics.from_errors(errors), traj, dict(est.counts))
+
+
+@lru_cache(maxsize=16)
+def _load(scenario: str) -> LoadedScenario:
+    return load_scenario(scenario)
+
+
+def run_one(
+    scenario: str, run_index: int, seed: int, configs: tuple[str, ...], bias_correction: bool, keep: bool
+) -> RunResult:
+    """Simulate replay ``run_index`` of ``scenario`` and evaluate every configuration on it."""
+    loaded = _load(scenario)
+    run = simulate_run(loaded, run_seed_sequence(seed, loaded.name, run_index))
+    ranges = correct_range_bias(run.ranges, run.profile) if bias_correction else run.ranges
+    cfg = locator_config_for(loaded.scenario)
+    results = {c: evaluate_config(run, ranges, c, cfg, keep) for c in configs}
+    link_counts = np.bincount(run.links.link_class.ravel(), minlength=4).astype(np.int64)
+    truth_xy = np.column_stack([run.truth.x_m, run.truth.y_m]) if keep else None
+    return RunResult(loaded.name, run_index, link_counts, results, truth_xy)
+
+
+@dataclass
+class ScenarioResult:
+    name: str
+    loaded: LoadedScenario
+    runs: list[RunResult] = field(default_factory=list)
+
+    def link_time_fraction(self) -> dict[str, float]:
+        total = np.sum([r.link_counts for r in self.runs], axis=0)
+        return {n: float(c / total.sum()) for n, c in zip(LINK_CLASS_NAMES, total, strict=True)}
+
+    def config_summary(self, config: str) -> dict:
+        runs = [r.configs[config] for r in self.runs]
+        headings = [c.heading_errors_rad for c in runs]
+        return summarize(
+            [c.errors_m for c in runs],
+            per_run_heading_errors=headings if all(h is not None for h in headings) else None,
+        )
+
+
+@dataclass
+class CampaignResult:
+    seed: int
+    configs: list[str]
+    scenarios: dict[str, ScenarioResult]
+    bias_correction: bool
+
+
+def validate_configs(configs: Sequence[str]) -> tuple[str, ...]:
+    unknown = [c for c in configs if c not in SENSOR_CONFIGS]
+    if unknown:
+        raise ForktrackError(
+            f"unknown configuration(s) {', '.join(unknown)}; known: {', '.join(SENSOR_CONFIGS)}",
+            field="--configs",
+        )
+    if not configs:
+        raise ForktrackError("no configuration given", field="--configs")
+    return tuple(dict.fromkeys(configs))
+
+
+def run_campaign(
+    scenarios: Sequence[str],
+    *,
+    runs: int,
+    configs: Sequence[str],
+    seed: int,
+    workers: int = 1,
+    bias_correction: bool = True,
+    keep_runs: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+) -> CampaignResult:
+    """Run the campaign; ``progress(done, total)`` is called after each finished replay.
+
+    ``workers`` > 1 uses a process pool; results do not depend on it. ``keep_runs`` replays per
+    scenario keep their trajectories (for the trajectory figures)."""
+    if runs < 1:
+        raise ForktrackError(f"must be >= 1, got {runs}", field="--runs")
+    configs = validate_configs(configs)
+    loaded = {}
+    for s in scenarios:
+        ls = load_scenario(s)
+        if ls.name in loaded:
+            raise ForktrackError(f"scenario {ls.name!r} given twice", field="SCENARIO")
+        loaded[ls.name] = (s, ls)
+    tasks = [
+        (ref, r, seed, configs, bias_correction, r < keep_runs)
+        for ref, _ in loaded.values()
+        for r in range(runs)
+    ]
+    results = {name: ScenarioResult(name, ls) for name, (_, ls) in loaded.items()}
+    for res in _execute(tasks, workers, progress):
+        results[res.scenario].runs.append(res)
+    for sr in results.values():
+        sr.runs.sort(key=lambda r: r.run)
+    return CampaignResult(seed, list(configs), results, bias_correction)
+
+
+def _execute(tasks: list[tuple], workers: int, progress: Callable[[int, int], None] | None):
+    total = len(tasks)
+    if workers <= 1 or total == 1:
+        for i, task in enumerate(tasks):
+            yield run_one(*task)
+            if progress:
+                progress(i + 1, total)
+        return
+    workers = min(workers, os.cpu_count() or 1, total)
+    pool = ProcessPoolExecutor(max_workers=workers)
+    try:
+        pending: set[Future] = set()
+        it = iter(tasks)
+        for task in it:
+            pending.add(pool.submit(run_one, *task))
+            if len(pending) >= 4 * workers:
+                break
+        done_count = 0
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                yield fut.result()
+                done_count += 1
+                if progress:
+                    progress(done_count, total)
+                nxt = next(it, None)
+                if nxt is not None:
+                    pending.add(pool.submit(run_one, *nxt))
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)

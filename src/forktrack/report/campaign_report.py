@@ -1,0 +1,159 @@
+"""A campaign's outputs: ``summary.json`` (stable keys), ``runs.csv``, figures and ``report.md``.
+
+``summary.json``::
+
+    {"scenarios": {NAME: {"runs": N,
+                          "link_time_fraction": {"los", "nlos_soft", "nlos_hard", "out"},
+                          "configs": {CONFIG: {"mae_m", "mae_ci95_m": [lo, hi], "rmse_m", "p50_m",
+                                               "p95_m", "max_m", "heading_mae_rad", ...}}}},
+     "seed": S, "configs": [...], "evaluation": "...", "versions": {...}}
+
+``heading_mae_rad`` is null for configurations that cannot observe the heading (UWB only).
+Every file is written atomically and ``summary.json`` last, so its presence marks a complete
+campaign; an interrupted campaign leaves no summary.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..io.atomic import atomic_write_text
+from .figures import plot_ecdf, plot_mae_bars, plot_trajectories
+from .floorplan import FloorPlan
+
+EVALUATION = (
+    "position error at every UWB cycle after initialisation (the estimate right after the UWB "
+    "update) against truth interpolated there; mae_m pooled over all samples of all runs; "
+    "mae_ci95_m Student-t 95% interval of the per-run MAEs; rmse_m from pooled squared errors"
+)
+SUMMARY_KEYS = ("mae_m", "mae_ci95_m", "rmse_m", "p50_m", "p95_m", "max_m", "heading_mae_rad", "samples")
+RUN_COLUMNS = ("scenario", "run", "config", "mae_m", "rmse_m", "p50_m", "p95_m", "max_m", "samples",
+               "heading_mae_rad")  # fmt: skip
+
+
+def versions() -> dict[str, str]:
+    import numba
+    import scipy
+
+    return {
+        "forktrack": __version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "numba": numba.__version__,
+    }
+
+
+def summary_dict(result) -> dict:
+    """The JSON-ready summary of a :class:`forktrack.campaign.CampaignResult`."""
+    scenarios = {}
+    for name, sr in result.scenarios.items():
+        configs = {}
+        for c in result.configs:
+            s = sr.config_summary(c)
+            configs[c] = {k: s[k] for k in SUMMARY_KEYS}
+        scenarios[name] = {
+            "runs": len(sr.runs),
+            "link_time_fraction": sr.link_time_fraction(),
+            "configs": configs,
+        }
+    return {
+        "scenarios": scenarios,
+        "seed": result.seed,
+        "configs": list(result.configs),
+        "range_bias_correction": result.bias_correction,
+        "evaluation": EVALUATION,
+        "versions": versions(),
+    }
+
+
+def runs_csv_text(result) -> str:
+    lines = [",".join(RUN_COLUMNS)]
+    for name, sr in result.scenarios.items():
+        for r in sr.runs:
+            for c in result.configs:
+                cr = r.configs[c]
+                m = cr.metrics
+                h = "" if cr.heading_errors_rad is None else f"{float(np.mean(cr.heading_errors_rad)):.6f}"
+                lines.append(
+                    f"{name},{r.run},{c},{m.mae_m:.6f},{m.rmse_m:.6f},{m.p50_m:.6f},{m.p95_m:.6f},"
+                    f"{m.max_m:.6f},{m.n},{h}"
+                )
+    return "\n".join(lines) + "\n"
+
+
+def floorplan_of(scn) -> FloorPlan:
+    return FloorPlan(
+        walls=[(*w.start, *w.end, w.thickness_m) for w in scn.building.walls],
+        boxes=[(*o.center, *o.size, float(np.deg2rad(o.yaw_deg))) for o in scn.building.obstacles],
+        anchors=[(a.id, a.x, a.y) for a in scn.anchors],
+    )
+
+
+def write_figures(result, out: Path) -> list[Path]:
+    """Per scenario: trajectories of run 0 (Figs. 9/12), MAE bars (10/13), ECDF (11/14)."""
+    written: list[Path] = []
+    for name, sr in result.scenarios.items():
+        floor = floorplan_of(sr.loaded.scenario)
+        first = sr.runs[0]
+        if first.truth_xy is not None:
+            est = {c: first.configs[c].trajectory_xy for c in result.configs}
+            written += plot_trajectories(floor, first.truth_xy, est, out / f"{name}-trajectories",
+                                         f"{name}: trajectories (run 0)")  # fmt: skip
+        summ = {c: sr.config_summary(c) for c in result.configs}
+        written += plot_mae_bars(
+            list(result.configs), [summ[c]["mae_m"] for c in result.configs],
+            [tuple(summ[c]["mae_ci95_m"]) for c in result.configs], out / f"{name}-mae",
+            f"{name}: MAE of the position, 95 % CI over {len(sr.runs)} runs",
+        )  # fmt: skip
+        pooled = {c: np.concatenate([r.configs[c].errors_m for r in sr.runs]) for c in result.configs}
+        written += plot_ecdf(pooled, out / f"{name}-ecdf", f"{name}: ECDF of the position error")
+    return written
+
+
+def report_markdown(summary: dict) -> str:
+    lines = ["# forktrack campaign report", "", f"Seed {summary['seed']}. {summary['evaluation']}.", ""]
+    for name, s in summary["scenarios"].items():
+        ltf = s["link_time_fraction"]
+        lines += [
+            f"## {name} ({s['runs']} runs)",
+            "",
+            "Link time: " + ", ".join(f"{k} {v:.1%}" for k, v in ltf.items()),
+            "",
+            "| configuration | MAE [m] | 95 % CI [m] | RMSE [m] | p50 [m] | p95 [m] | max [m] "
+            "| heading MAE [rad] |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for c, m in s["configs"].items():
+            h = "—" if m["heading_mae_rad"] is None else f"{m['heading_mae_rad']:.3f}"
+            lo, hi = m["mae_ci95_m"]
+            lines.append(
+                f"| {c} | {m['mae_m']:.3f} | [{lo:.3f}, {hi:.3f}] | {m['rmse_m']:.3f} | {m['p50_m']:.3f} | "
+                f"{m['p95_m']:.3f} | {m['max_m']:.3f} | {h} |"
+            )
+        lines += [
+            "",
+            f"![trajectories]({name}-trajectories.png) ![MAE]({name}-mae.png) ![ECDF]({name}-ecdf.png)",
+            "",
+        ]
+    return "\n".join(lines)
+
+
+def write_campaign_outputs(result, out: Path, *, figures: bool = True) -> list[Path]:
+    """Write runs.csv, the figures, report.md and — last — summary.json; returns the paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    summary = summary_dict(result)
+    atomic_write_text(out / "runs.csv", runs_csv_text(result))
+    written = [out / "runs.csv"]
+    if figures:
+        written += write_figures(result, out)
+    atomic_write_text(out / "report.md", report_markdown(summary))
+    written.append(out / "report.md")
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    written.append(out / "summary.json")
+    return written
