@@ -16,12 +16,10 @@ from .. import __version__
 from ..channel import get_profile
 from ..io.atomic import atomic_write_text
 from ..io.csv_logs import write_anchors_csv, write_stream_csv
+from ..io.run_dir import RUN_FORMAT, RUN_FORMAT_VERSION
 from ..report import FloorPlan, plot_scene
 from ..scenario import LoadedScenario, load_scenario
 from ..simulation import SimulatedRun, simulate_run
-
-RUN_FORMAT = "forktrack-run"
-RUN_FORMAT_VERSION = 1
 
 
 def run_meta(loaded: LoadedScenario, run: SimulatedRun, seed: int) -> dict:

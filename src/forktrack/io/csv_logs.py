@@ -19,8 +19,11 @@ DEFAULT_FORMAT = "%.10g"
 
 
 def _column_text(name: str, values: np.ndarray, fmt: str) -> np.ndarray:
-    if name == "link_class":
-        return np.asarray(LINK_CLASS_NAMES, dtype=object)[values.astype(np.int64)]
+    if name == "link_class":  # labels; −1 (class unknown, e.g. a real device's log) → empty cell
+        codes = values.astype(np.int64)
+        if np.any((codes < -1) | (codes >= len(LINK_CLASS_NAMES))):
+            raise ValueError(f"link_class codes must be -1 … {len(LINK_CLASS_NAMES) - 1}")
+        return np.asarray((*LINK_CLASS_NAMES, ""), dtype=object)[codes]
     if np.issubdtype(values.dtype, np.integer):
         return np.char.mod("%d", values)
     return np.char.mod(fmt, values)
