@@ -116,6 +116,60 @@ def simulate_cmd(
     typer.echo(f"wrote {len(written)} files to {out}: " + ", ".join(p.name for p in written))
 
 
+@app.command("locate")
+def locate_cmd(
+    run_dir: Annotated[
+        Path | None, typer.Argument(help="A run directory written by `simulate` (or use --ranges/--anchors).")
+    ] = None,
+    config: Annotated[str, typer.Option("--config", help="Locator configuration.")] = "uwb",
+    out: Annotated[Path, typer.Option("--out", help="Output directory (created).")] = Path("locate-out"),
+    ranges: Annotated[Path | None, typer.Option("--ranges", help="Range log CSV (docs/logs.md).")] = None,
+    anchors: Annotated[Path | None, typer.Option("--anchors", help="Anchors CSV.")] = None,
+    imu: Annotated[Path | None, typer.Option("--imu", help="IMU log CSV.")] = None,
+    flow: Annotated[Path | None, typer.Option("--flow", help="Optical-flow log CSV.")] = None,
+    truth: Annotated[Path | None, typer.Option("--truth", help="Truth trajectory CSV (for metrics).")] = None,
+    tag_z: Annotated[float | None, typer.Option("--tag-z", help="Tag height z̄ [m] (eq. 4).")] = None,
+    flow_arm: Annotated[
+        str | None, typer.Option("--flow-lever-arm", help="Flow camera X,Y in the body frame [m].")
+    ] = None,
+    profile: Annotated[
+        str | None, typer.Option("--profile", help="Channel profile for range-bias correction.")
+    ] = None,
+    no_bias_correction: Annotated[bool, typer.Option("--no-bias-correction", help="Use raw ranges.")] = False,
+) -> None:
+    """Run the IEKF locator on a simulated run or on CSV logs of a real device; write estimate.csv."""
+    from .commands.locate import Geometry, LogPaths, load_inputs, locate
+
+    paths = None
+    if ranges is not None or anchors is not None:
+        if ranges is None or anchors is None:
+            raise ForktrackError("CSV logs need both --ranges and --anchors", field="--ranges")
+        paths = LogPaths(ranges, anchors, imu, flow, truth)
+    elif any(p is not None for p in (imu, flow, truth)):
+        raise ForktrackError("--imu/--flow/--truth go with --ranges and --anchors", field="--imu")
+    arm = _parse_xy(flow_arm, "--flow-lever-arm") if flow_arm is not None else None
+    inputs = load_inputs(run_dir, paths)
+    result = locate(
+        inputs,
+        config,
+        out,
+        geometry=Geometry(tag_z, arm),
+        profile=profile,
+        bias_correction=not no_bias_correction,
+    )
+    summary = inputs.report.summary()
+    if summary != "nothing read":
+        typer.echo(summary)
+    typer.echo(f"{result['updates']} estimates ({config}) written to {out / 'estimate.csv'}")
+    m = result["metrics"]
+    if m is not None:
+        p = m["position"]
+        typer.echo(
+            f"position error: MAE {p['mae_m']:.3f} m, RMSE {p['rmse_m']:.3f} m, p95 {p['p95_m']:.3f} m, "
+            f"max {p['max_m']:.3f} m over {m['evaluated']} estimates"
+        )
+
+
 def _configs(text: str) -> list[str]:
     return [c.strip() for c in text.split(",") if c.strip()]
 

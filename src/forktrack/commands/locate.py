@@ -1,0 +1,181 @@
+"""``forktrack locate``: run the locator on a run directory or on generic CSV logs of a device.
+
+Inputs: a run directory written by ``forktrack simulate`` (its meta.json gives the tag height, the
+flow lever arm and the channel profile that simulated the ranges), or CSV logs (docs/logs.md)
+``--ranges --anchors [--imu] [--flow] [--truth]`` with the vehicle geometry given by options.
+
+Range-bias correction (paper §4.2): on by default for a simulated run, with the profile that
+simulated it; for external logs only when ``--profile`` is given; ``--no-bias-correction`` turns
+it off.
+
+Output: ``estimate.csv`` — ``t_s,x_m,y_m,yaw_rad,cov_xx_m2,cov_xy_m2,cov_yy_m2,sensor`` at every
+update (``sensor`` is the batch's sensor: uwb, imu or flow) — and ``locate.json`` (inputs, what
+was skipped, locator counters, and metrics when a truth trajectory is available).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..campaign import HEADING_SENSORS, correct_range_bias
+from ..channel import get_profile
+from ..errors import DataError, ForktrackError
+from ..estimation import SENSOR_CONFIGS, Estimate, LocatorConfig, ObsKind, run_locator
+from ..io.atomic import atomic_write_text
+from ..io.log_readers import (
+    LogReport,
+    read_anchors_csv,
+    read_flow_csv,
+    read_imu_csv,
+    read_ranges_csv,
+    read_truth_csv,
+)
+from ..io.run_dir import RunInputs, read_run_dir
+from ..metrics import RunMetrics, heading_errors, position_errors
+
+SENSOR_LABELS = {int(ObsKind.RANGE): "uwb", int(ObsKind.IMU): "imu", int(ObsKind.FLOW): "flow"}
+
+
+@dataclass(frozen=True)
+class LogPaths:
+    ranges: Path
+    anchors: Path
+    imu: Path | None = None
+    flow: Path | None = None
+    truth: Path | None = None
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Vehicle geometry the locator needs; None means 'take it from the run's meta.json'."""
+
+    tag_z_m: float | None = None
+    flow_lever_arm_m: tuple[float, float] | None = None
+
+
+def read_logs(paths: LogPaths) -> RunInputs:
+    """Read generic CSV logs into the same structure a run directory gives."""
+    report = LogReport()
+    anchors = read_anchors_csv(paths.anchors, report=report)
+    ranges, r = read_ranges_csv(paths.ranges, {int(i) for i in anchors.anchor_id})
+    report.merge(r)
+    imu = flow = truth = None
+    if paths.imu is not None:
+        imu, r = read_imu_csv(paths.imu)
+        report.merge(r)
+    if paths.flow is not None:
+        flow, r = read_flow_csv(paths.flow)
+        report.merge(r)
+    if paths.truth is not None:
+        truth = read_truth_csv(paths.truth, report=report)
+    return RunInputs(anchors, ranges, imu, flow, truth, {}, report)
+
+
+def _locator_config(inputs: RunInputs, geometry: Geometry) -> LocatorConfig:
+    meta = inputs.meta
+    tag_z = geometry.tag_z_m if geometry.tag_z_m is not None else meta.get("tag_z_m")
+    if tag_z is None:
+        raise ForktrackError(
+            "the logs come without a scenario: give the tag height z̄ of eq. 4", field="--tag-z"
+        )
+    arm = geometry.flow_lever_arm_m or tuple(meta.get("flow_lever_arm_m", (0.0, 1.0)))
+    if not (isinstance(tag_z, int | float) and math.isfinite(tag_z)):
+        raise DataError(f"tag_z_m must be a number, got {tag_z!r}", field="meta.json: tag_z_m")
+    return LocatorConfig(tag_z_m=float(tag_z), flow_lever_arm_m=(float(arm[0]), float(arm[1])))
+
+
+def _profile_for(inputs: RunInputs, profile: str | None, bias_correction: bool):
+    if not bias_correction:
+        return None
+    if profile is not None:
+        return get_profile(profile)
+    name = inputs.meta.get("profile")
+    return get_profile(name) if name else None
+
+
+def _check_config(config: str, inputs: RunInputs) -> None:
+    if config not in SENSOR_CONFIGS:
+        raise ForktrackError(
+            f"unknown configuration {config!r}; known: {', '.join(SENSOR_CONFIGS)}", field="--config"
+        )
+    for sensor, stream in (("imu", inputs.imu), ("flow", inputs.flow)):
+        if sensor in SENSOR_CONFIGS[config] and stream is None:
+            raise ForktrackError(
+                f"configuration {config!r} needs {sensor} data (give --{sensor})", field="--config"
+            )
+
+
+def estimate_csv_text(est: Estimate) -> str:
+    lines = ["t_s,x_m,y_m,yaw_rad,cov_xx_m2,cov_xy_m2,cov_yy_m2,sensor"]
+    for i in range(len(est)):
+        lines.append(
+            f"{est.t_s[i]:.6f},{est.x_m[i]:.6f},{est.y_m[i]:.6f},{est.yaw_rad[i]:.6f},"
+            f"{est.cov_xx[i]:.6e},{est.cov_xy[i]:.6e},{est.cov_yy[i]:.6e},{SENSOR_LABELS[int(est.sensor[i])]}"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def metrics_of(est: Estimate, inputs: RunInputs, config: str) -> dict | None:
+    """Position (and heading) error statistics against the truth trajectory, if there is one."""
+    truth = inputs.truth
+    if truth is None or len(truth) < 2:
+        return None
+    errors, mask = position_errors(est.t_s, est.x_m, est.y_m, truth.t_s, truth.x_m, truth.y_m)
+    out = {"evaluated": int(mask.sum()), "position": RunMetrics.from_errors(errors).as_dict()}
+    if SENSOR_CONFIGS[config] & HEADING_SENSORS and np.isfinite(truth.yaw_rad).all():
+        h, _ = heading_errors(est.t_s, est.yaw_rad, truth.t_s, truth.yaw_rad)
+        out["heading_mae_rad"] = float(np.mean(h))
+    return out
+
+
+def locate(
+    inputs: RunInputs,
+    config: str,
+    out: Path,
+    *,
+    geometry: Geometry,
+    profile: str | None,
+    bias_correction: bool,
+) -> dict:
+    """Run the locator on ``inputs`` and write estimate.csv and locate.json to ``out``."""
+    _check_config(config, inputs)
+    cfg = _locator_config(inputs, geometry)
+    prof = _profile_for(inputs, profile, bias_correction)
+    ranges = correct_range_bias(inputs.ranges, prof) if prof is not None else inputs.ranges
+    est = run_locator(inputs.anchors, ranges, inputs.imu, inputs.flow, config, cfg)
+    if len(est) == 0:
+        raise DataError("the locator never initialised: no UWB cycle with 3 or more usable ranges")
+    result = {
+        "config": config,
+        "range_bias_correction": prof.name if prof is not None else None,
+        "locator": {k: v for k, v in dataclasses.asdict(cfg).items()},
+        "updates": len(est),
+        "counts": est.counts,
+        "skipped": inputs.report.skipped,
+        "notes": inputs.report.notes,
+        "metrics": metrics_of(est, inputs, config),
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "estimate.csv", estimate_csv_text(est))
+    atomic_write_text(out / "locate.json", json.dumps(result, indent=2, default=_json_default) + "\n")
+    return result
+
+
+def _json_default(obj):
+    if isinstance(obj, np.integer | np.floating):
+        return obj.item()
+    if isinstance(obj, tuple):
+        return list(obj)
+    raise TypeError(type(obj).__name__)
+
+
+def load_inputs(run_dir: Path | None, paths: LogPaths | None) -> RunInputs:
+    if (run_dir is None) == (paths is None):
+        raise ForktrackError("give a run directory, or --ranges and --anchors (not both)", field="INPUT")
+    return read_run_dir(run_dir) if run_dir is not None else read_logs(paths)
