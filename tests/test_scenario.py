@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from forktrack.cli import main
-from forktrack.errors import ScenarioError
+from forktrack.errors import ForktrackError, ScenarioError
 from forktrack.scenario import builtin_scenario_names, load_scenario
 
 
@@ -129,3 +129,36 @@ def test_cli_reports_one_line_and_exit_2(write_scenario, scenario_dict, capsys):
 def test_builtins_are_listed():
     names = builtin_scenario_names()
     assert {"scenario-a", "scenario-b", "corridor"} <= set(names)
+
+
+def test_route_leaving_the_building(write_scenario, scenario_dict):
+    """Start (2, 2) facing +x, 1 m/s for 12 s: the centre passes x = 10 − 0.5 (footprint) at
+    t ≈ 1 s (ramp) + 7 s; the loader names the route, the time and the position."""
+    scenario_dict["route"]["commands"] = ["move 1.0 0 12"]
+    path = write_scenario(scenario_dict)
+    with pytest.raises(ForktrackError) as info:
+        load_scenario(path)
+    msg = str(info.value)
+    assert msg.startswith(f"{path}: route: leaves the building at t=")
+    t = float(msg.split("t=")[1].split(" s")[0])
+    assert 8.0 <= t <= 8.1  # 0.5 m during the 1 s ramp, then 7 m at 1 m/s to reach x = 9.5
+
+
+def test_route_through_a_wall(write_scenario, scenario_dict):
+    """The partition x = 5 (y 5..8) blocks a drive north along x = 5."""
+    scenario_dict["vehicle"]["start"] = {"x": 5.0, "y": 2.0, "yaw_deg": 90.0}
+    scenario_dict["route"]["commands"] = ["move 1.0 0 4.5"]
+    path = write_scenario(scenario_dict)
+    with pytest.raises(ForktrackError, match=r"route: drives through walls\[4\] at t="):
+        load_scenario(path)
+    assert main(["simulate", str(path), "--out", str(path.parent / "o")]) == 2
+
+
+def test_route_log_relative_to_scenario(write_scenario, scenario_dict, tmp_path):
+    (tmp_path / "teleop.csv").write_text("t_s,v_mps,omega_radps\n0,0.5,0\n2,0,0.5\n4,0,0\n")
+    scenario_dict["route"] = {"log": "teleop.csv"}
+    loaded = load_scenario(write_scenario(scenario_dict))
+    from forktrack.simulation import nominal_truth
+
+    truth = nominal_truth(loaded)
+    assert truth.x_m.max() > 2.5 and truth.yaw_rad.max() > 0.5
