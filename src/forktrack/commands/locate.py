@@ -28,15 +28,7 @@ from ..channel import get_profile
 from ..errors import DataError, ForktrackError
 from ..estimation import SENSOR_CONFIGS, Estimate, LocatorConfig, ObsKind, run_locator
 from ..io.atomic import atomic_write_text
-from ..io.log_readers import (
-    LogReport,
-    read_anchors_csv,
-    read_flow_csv,
-    read_imu_csv,
-    read_ranges_csv,
-    read_truth_csv,
-)
-from ..io.run_dir import RunInputs, read_run_dir
+from ..io.run_dir import RunInputs, read_run_dir, read_streams
 from ..metrics import RunMetrics, heading_errors, position_errors
 
 SENSOR_LABELS = {int(ObsKind.RANGE): "uwb", int(ObsKind.IMU): "imu", int(ObsKind.FLOW): "flow"}
@@ -61,20 +53,7 @@ class Geometry:
 
 def read_logs(paths: LogPaths) -> RunInputs:
     """Read generic CSV logs into the same structure a run directory gives."""
-    report = LogReport()
-    anchors = read_anchors_csv(paths.anchors, report=report)
-    ranges, r = read_ranges_csv(paths.ranges, {int(i) for i in anchors.anchor_id})
-    report.merge(r)
-    imu = flow = truth = None
-    if paths.imu is not None:
-        imu, r = read_imu_csv(paths.imu)
-        report.merge(r)
-    if paths.flow is not None:
-        flow, r = read_flow_csv(paths.flow)
-        report.merge(r)
-    if paths.truth is not None:
-        truth = read_truth_csv(paths.truth, report=report)
-    return RunInputs(anchors, ranges, imu, flow, truth, {}, report)
+    return read_streams(paths.anchors, paths.ranges, paths.imu, paths.flow, paths.truth)
 
 
 def _locator_config(inputs: RunInputs, geometry: Geometry) -> LocatorConfig:

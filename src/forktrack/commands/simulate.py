@@ -17,7 +17,8 @@ from ..channel import get_profile
 from ..io.atomic import atomic_write_text
 from ..io.csv_logs import write_anchors_csv, write_stream_csv
 from ..io.run_dir import RUN_FORMAT, RUN_FORMAT_VERSION
-from ..report import FloorPlan, plot_scene
+from ..report import plot_scene
+from ..report.floorplan import floorplan_of
 from ..scenario import LoadedScenario, load_scenario
 from ..simulation import SimulatedRun, simulate_run
 
@@ -50,20 +51,10 @@ def run_meta(loaded: LoadedScenario, run: SimulatedRun, seed: int) -> dict:
     }
 
 
-def floor_of(loaded: LoadedScenario) -> FloorPlan:
-    """Plain floor-plan data for the figures: walls, boxes and anchors."""
-    scn = loaded.scenario
-    return FloorPlan(
-        walls=[(*w.start, *w.end, w.thickness_m) for w in scn.building.walls],
-        boxes=[(*o.center, *o.size, float(np.deg2rad(o.yaw_deg))) for o in scn.building.obstacles],
-        anchors=[(a.id, a.x, a.y) for a in scn.anchors],
-    )
-
-
 def write_scene_picture(loaded: LoadedScenario, run: SimulatedRun, path: Path) -> None:
     truth = run.truth
     plot_scene(
-        floor_of(loaded),
+        floorplan_of(loaded.scenario),
         np.column_stack([truth.x_m, truth.y_m]),
         run.cycle_tag_xyz[:, :2],
         run.links.link_class,

@@ -78,25 +78,46 @@ def _check_counts(meta: dict, kept: dict[str, int], report: LogReport) -> None:
             report.notes.append(f"meta.json: counts.{kind} is {want}, {kind}.csv gave {n} usable rows")
 
 
+def read_streams(
+    anchors_path: Path,
+    ranges_path: Path,
+    imu_path: Path | None = None,
+    flow_path: Path | None = None,
+    truth_path: Path | None = None,
+    meta: dict | None = None,
+) -> RunInputs:
+    """Read the locator's inputs from CSV files (anchors and ranges required, the rest optional);
+    ranges to anchors missing from the anchors file are skipped and counted."""
+    report = LogReport()
+    anchors = read_anchors_csv(anchors_path, report=report)
+    ranges, r = read_ranges_csv(ranges_path, {int(i) for i in anchors.anchor_id})
+    report.merge(r)
+    imu = flow = truth = None
+    if imu_path is not None:
+        imu, r = read_imu_csv(imu_path)
+        report.merge(r)
+    if flow_path is not None:
+        flow, r = read_flow_csv(flow_path)
+        report.merge(r)
+    if truth_path is not None:
+        truth = read_truth_csv(truth_path, report=report)
+    return RunInputs(anchors, ranges, imu, flow, truth, meta or {}, report)
+
+
 def read_run_dir(directory: str | Path) -> RunInputs:
     """Read a run directory: meta.json checked, anchors and ranges required, the rest optional."""
     d = Path(directory)
     if not d.is_dir():
         raise DataError("not a directory" if d.exists() else "no such directory", file=d)
     meta = read_meta(d / "meta.json")
-    report = LogReport()
-    anchors = read_anchors_csv(d / "anchors.csv", report=report)
-    ranges, r = read_ranges_csv(d / "ranges.csv", {int(i) for i in anchors.anchor_id})
-    report.merge(r)
-    imu = flow = truth = None
-    if (d / "imu.csv").exists():
-        imu, r = read_imu_csv(d / "imu.csv")
-        report.merge(r)
-    if (d / "flow.csv").exists():
-        flow, r = read_flow_csv(d / "flow.csv")
-        report.merge(r)
-    if (d / "truth.csv").exists():
-        truth = read_truth_csv(d / "truth.csv", report=report)
-    kept = {"ranges": len(ranges)} | ({"imu": len(imu)} if imu is not None else {})
-    _check_counts(meta, kept | ({"flow": len(flow)} if flow is not None else {}), report)
-    return RunInputs(anchors, ranges, imu, flow, truth, meta, report)
+    optional = {
+        name: (d / f"{name}.csv" if (d / f"{name}.csv").exists() else None)
+        for name in ("imu", "flow", "truth")
+    }
+    inputs = read_streams(
+        d / "anchors.csv", d / "ranges.csv", optional["imu"], optional["flow"], optional["truth"], meta
+    )
+    kept = {"ranges": len(inputs.ranges)}
+    kept |= {name: len(s) for name, s in (("imu", inputs.imu), ("flow", inputs.flow)) if s is not None}
+    _check_counts(meta, kept, inputs.report)
+    return inputs

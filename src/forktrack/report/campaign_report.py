@@ -24,7 +24,7 @@ import numpy as np
 from .. import __version__
 from ..io.atomic import atomic_write_text
 from .figures import plot_ecdf, plot_mae_bars, plot_trajectories
-from .floorplan import FloorPlan
+from .floorplan import floorplan_of
 
 EVALUATION = (
     "position error at every UWB cycle after initialisation (the estimate right after the UWB "
@@ -85,14 +85,6 @@ def runs_csv_text(result) -> str:
                     f"{m.max_m:.6f},{m.n},{h}"
                 )
     return "\n".join(lines) + "\n"
-
-
-def floorplan_of(scn) -> FloorPlan:
-    return FloorPlan(
-        walls=[(*w.start, *w.end, w.thickness_m) for w in scn.building.walls],
-        boxes=[(*o.center, *o.size, float(np.deg2rad(o.yaw_deg))) for o in scn.building.obstacles],
-        anchors=[(a.id, a.x, a.y) for a in scn.anchors],
-    )
 
 
 def write_figures(result, out: Path) -> list[Path]:

@@ -136,3 +136,14 @@ def draw_floorplan(
                     color=ANCHOR_COLOUR, alpha=alpha, zorder=7,
                     path_effects=[patheffects.withStroke(linewidth=2.5, foreground="white")],
                 )  # fmt: skip
+
+
+def floorplan_of(scenario) -> FloorPlan:
+    """The floor plan of a :class:`forktrack.scenario.Scenario`: walls (centre line + thickness),
+    box obstacles (centre, size, yaw [rad]) and anchors (id, x, y)."""
+    b = scenario.building
+    return FloorPlan(
+        walls=[(*w.start, *w.end, w.thickness_m) for w in b.walls],
+        boxes=[(*o.center, *o.size, math.radians(o.yaw_deg)) for o in b.obstacles],
+        anchors=[(a.id, a.x, a.y) for a in scenario.anchors],
+    )
