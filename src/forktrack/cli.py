@@ -108,11 +108,17 @@ def simulate_cmd(
     profile: Annotated[
         str | None, typer.Option("--profile", help="Channel profile name or file (default: the scenario's).")
     ] = None,
+    bag: Annotated[
+        Path | None, typer.Option("--bag", help="Also write a ROS bag: run.bag (ROS 1) or run.mcap (ROS 2).")
+    ] = None,
+    bag_format: Annotated[
+        str | None, typer.Option("--bag-format", help="ros1 or ros2 (default: by the --bag extension).")
+    ] = None,
 ) -> None:
     """Replay the scenario's route once and write truth, sensor streams and a scene picture."""
     from .commands.simulate import simulate_to_dir
 
-    written = simulate_to_dir(scenario, out, seed=seed, profile=profile)
+    written = simulate_to_dir(scenario, out, seed=seed, profile=profile, bag=bag, bag_format=bag_format)
     typer.echo(f"wrote {len(written)} files to {out}: " + ", ".join(p.name for p in written))
 
 
@@ -136,19 +142,38 @@ def locate_cmd(
         str | None, typer.Option("--profile", help="Channel profile for range-bias correction.")
     ] = None,
     no_bias_correction: Annotated[bool, typer.Option("--no-bias-correction", help="Use raw ranges.")] = False,
+    topic: Annotated[
+        list[str] | None,
+        typer.Option("--topic", help="Bag topic override KIND=TOPIC (uwb, anchors, imu, flow, truth)."),
+    ] = None,
+    bag_out: Annotated[
+        Path | None, typer.Option("--bag-out", help="Write inputs + /gtec/kfpos estimates to .bag/.mcap.")
+    ] = None,
 ) -> None:
-    """Run the IEKF locator on a simulated run or on CSV logs of a real device; write estimate.csv."""
-    from .commands.locate import Geometry, LogPaths, load_inputs, locate
+    """Run the IEKF locator on a simulated run, a ROS bag / MCAP, or CSV logs; write estimate.csv."""
+    from .commands.locate import Geometry, LogPaths, is_bag, load_inputs, locate
 
     paths = None
-    if ranges is not None or anchors is not None:
+    bag_input = run_dir is not None and is_bag(run_dir)
+    if bag_input:
+        if any(p is not None for p in (ranges, imu, flow, truth)):
+            reason = "a bag brings its own streams (only --anchors goes with it)"
+            raise ForktrackError(reason, field="--ranges")
+    elif topic:
+        raise ForktrackError("--topic goes with a bag input", field="--topic")
+    elif ranges is not None or anchors is not None:
         if ranges is None or anchors is None:
             raise ForktrackError("CSV logs need both --ranges and --anchors", field="--ranges")
         paths = LogPaths(ranges, anchors, imu, flow, truth)
     elif any(p is not None for p in (imu, flow, truth)):
         raise ForktrackError("--imu/--flow/--truth go with --ranges and --anchors", field="--imu")
     arm = _parse_xy(flow_arm, "--flow-lever-arm") if flow_arm is not None else None
-    inputs = load_inputs(run_dir, paths)
+    if bag_input:
+        from .commands.locate import load_bag
+
+        inputs = load_bag(run_dir, topic or [], anchors)
+    else:
+        inputs = load_inputs(run_dir, paths)
     result = locate(
         inputs,
         config,
@@ -156,6 +181,7 @@ def locate_cmd(
         geometry=Geometry(tag_z, arm),
         profile=profile,
         bias_correction=not no_bias_correction,
+        bag_out=bag_out,
     )
     summary = inputs.report.summary()
     if summary != "nothing read":

@@ -8,6 +8,11 @@ Range-bias correction (paper §4.2): on by default for a simulated run, with the
 simulated it; for external logs only when ``--profile`` is given; ``--no-bias-correction`` turns
 it off.
 
+A ROS 1 bag (``.bag``), a ROS 2 MCAP file (``.mcap``) or a rosbag2 directory is read by
+:func:`forktrack.io.rosbag_read.read_bag` (topics overridable, anchors from the MarkerArray or from
+``--anchors``); a forktrack bag carries its meta.json on ``/forktrack/meta``. ``--bag-out`` writes
+the inputs plus the estimates on ``/gtec/kfpos`` to a new bag (docs/ros.md).
+
 Output: ``estimate.csv`` — ``t_s,x_m,y_m,yaw_rad,cov_xx_m2,cov_xy_m2,cov_yy_m2,sensor`` at every
 update (``sensor`` is the batch's sensor: uwb, imu or flow) — and ``locate.json`` (inputs, what
 was skipped, locator counters, and metrics when a truth trajectory is available).
@@ -121,8 +126,14 @@ def locate(
     geometry: Geometry,
     profile: str | None,
     bias_correction: bool,
+    bag_out: Path | None = None,
 ) -> dict:
-    """Run the locator on ``inputs`` and write estimate.csv and locate.json to ``out``."""
+    """Run the locator on ``inputs`` and write estimate.csv and locate.json to ``out`` (and, with
+    ``bag_out``, the inputs plus ``/gtec/kfpos`` estimates to a bag)."""
+    if bag_out is not None:
+        from ..io.rosbag_write import bag_version
+
+        bag_version(bag_out)
     _check_config(config, inputs)
     cfg = _locator_config(inputs, geometry)
     prof = _profile_for(inputs, profile, bias_correction)
@@ -143,6 +154,11 @@ def locate(
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "estimate.csv", estimate_csv_text(est))
     atomic_write_text(out / "locate.json", json.dumps(result, indent=2, default=_json_default) + "\n")
+    if bag_out is not None:
+        from ..io.rosbag_write import content_of_inputs, write_bag
+
+        write_bag(bag_out, content_of_inputs(inputs, est))
+        result["bag_out"] = str(bag_out)
     return result
 
 
@@ -158,3 +174,23 @@ def load_inputs(run_dir: Path | None, paths: LogPaths | None) -> RunInputs:
     if (run_dir is None) == (paths is None):
         raise ForktrackError("give a run directory, or --ranges and --anchors (not both)", field="INPUT")
     return read_run_dir(run_dir) if run_dir is not None else read_logs(paths)
+
+
+def is_bag(path: Path) -> bool:
+    """A ROS bag input: a .bag or .mcap file, or a rosbag2 directory (with metadata.yaml)."""
+    return path.suffix in (".bag", ".mcap") or (path.is_dir() and (path / "metadata.yaml").exists())
+
+
+def load_bag(path: Path, topic_args: list[str], anchors_csv: Path | None) -> RunInputs:
+    """Read a bag with ``--topic KIND=TOPIC`` overrides and optionally an anchors CSV."""
+    from ..io.log_readers import read_anchors_csv
+    from ..io.rosbag_read import read_bag
+
+    topics = {}
+    for arg in topic_args:
+        kind, sep, name = arg.partition("=")
+        if not sep or not kind.strip() or not name.strip():
+            raise ForktrackError(f"expected KIND=TOPIC, got {arg!r}", field="--topic")
+        topics[kind.strip()] = name.strip()
+    anchors = read_anchors_csv(anchors_csv) if anchors_csv is not None else None
+    return read_bag(path, topics=topics, anchors=anchors)

@@ -2,7 +2,8 @@
 
 A run directory holds ``truth.csv``, ``ranges.csv``, ``imu.csv``, ``flow.csv``, ``anchors.csv``,
 ``meta.json`` (what the locator needs to know about the vehicle and the channel profile) and the
-scene picture ``scene.png`` / ``scene.svg``. Every file is written atomically.
+scene picture ``scene.png`` / ``scene.svg``. Every file is written atomically. With ``bag``, the
+same run also goes to a ROS 1 bag or a ROS 2 MCAP file on the paper's topics (docs/ros.md).
 """
 
 from __future__ import annotations
@@ -65,8 +66,31 @@ def write_scene_picture(loaded: LoadedScenario, run: SimulatedRun, path: Path) -
     )
 
 
-def simulate_to_dir(scenario: str, out: Path, *, seed: int, profile: str | None = None) -> list[Path]:
-    """Simulate one run and write it to ``out``; returns the files written."""
+def bag_content(loaded: LoadedScenario, run: SimulatedRun, seed: int):
+    """The run as ROS messages: every stream, the per-cycle anchor link states, truth and meta."""
+    from ..io.rosbag_write import BagContent, truth_track
+
+    return BagContent(
+        anchors=run.anchors, tag_id=loaded.scenario.sensors.uwb.tag_id, ranges=run.ranges, imu=run.imu,
+        flow=run.flow, truth=truth_track(run.truth), link_t_s=run.cycle_t_s, link_class=run.links.link_class,
+        meta=run_meta(loaded, run, seed),
+    )  # fmt: skip
+
+
+def simulate_to_dir(
+    scenario: str,
+    out: Path,
+    *,
+    seed: int,
+    profile: str | None = None,
+    bag: Path | None = None,
+    bag_format: str | None = None,
+) -> list[Path]:
+    """Simulate one run and write it to ``out`` (and to ``bag`` if given); returns the files written."""
+    if bag is not None:
+        from ..io.rosbag_write import bag_version
+
+        bag_version(bag, bag_format)  # fail on a bad bag name before simulating
     loaded = load_scenario(scenario)
     prof = get_profile(profile) if profile is not None else None
     run = simulate_run(loaded, seed, profile=prof)
@@ -81,4 +105,9 @@ def simulate_to_dir(scenario: str, out: Path, *, seed: int, profile: str | None 
     written.append(out / "meta.json")
     write_scene_picture(loaded, run, out / "scene")
     written += [out / "scene.png", out / "scene.svg"]
+    if bag is not None:
+        from ..io.rosbag_write import write_bag
+
+        write_bag(bag, bag_content(loaded, run, seed), fmt=bag_format)
+        written.append(bag)
     return written
