@@ -242,6 +242,15 @@ def paper_cmd(
     typer.echo(f"wrote {out}/report.md, summary.json, runs.csv and figures in {wall:.1f} s")
 
 
+@app.command("ros-node", context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
+def ros_node_cmd(ctx: typer.Context) -> None:
+    """Live ROS 1 kfpos node: subscribes the paper's topics, publishes /gtec/kfpos (needs rospy;
+    run it from a virtualenv of the system Python, docs/ros.md). Options: `ros-node --help`."""
+    from .ros.node import main as node_main
+
+    raise typer.Exit(node_main(list(ctx.args)))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the CLI and map errors to one line and an exit status."""
     try:
