@@ -12,6 +12,13 @@ Evaluation: every configuration is scored at the same instants, the UWB cycles a
 has initialised (the estimate right after each UWB update), against truth interpolated there; so
 a configuration that updates more often is not scored on more (easier) samples. MAE and its 95 %
 CI follow :func:`forktrack.metrics.summarize` (pooled MAE; Student-t interval of the per-run MAEs).
+
+Robust configurations (``<sensors>+<strategy>``, docs/nlos.md) run on the same streams. Their range
+screening is scored against the truth ``link_class`` column (:func:`screening_summary`): the
+fraction of NLOS-hard ranges *caught* (rejected, or weight < DOWNWEIGHT_LEVEL) and of LOS ranges
+wrongly caught. ``+oracle`` configurations feed the truth classes as classifier evidence (an
+oracle classifier: an upper bound, not a deployable result) and correct NLOS-soft ranges with the
+profile's NLOS-soft offset curve instead of the LOS one.
 """
 
 from __future__ import annotations
@@ -28,7 +35,16 @@ import numpy as np
 
 from .channel import ChannelProfile, invert_offset
 from .errors import ForktrackError
-from .estimation import SENSOR_CONFIGS, LocatorConfig, ObsKind, run_locator
+from .estimation import (
+    SENSOR_CONFIGS,
+    LinkEvidence,
+    LocatorConfig,
+    ObsKind,
+    RangeStatus,
+    parse_config,
+    run_locator,
+)
+from .estimation.robust import DOWNWEIGHT_LEVEL, ROBUST_STRATEGIES
 from .metrics import RunMetrics, heading_errors, position_errors, summarize
 from .scenario import LoadedScenario, Scenario, load_scenario
 from .simulation import SimulatedRun, simulate_run
@@ -84,11 +100,53 @@ class RunResult:
     truth_xy: np.ndarray | None  #: (K, 2) truth at the simulation step (kept runs only)
 
 
+#: screening counters per link class added to ConfigRun.counts of robust configurations
+SCREEN_KEYS = ("used", "rejected", "caught")
+
+
+def _oracle_inputs(run: SimulatedRun, ranges: RangeStream, bias_correction: bool):
+    """Truth classes as classifier evidence (oracle); NLOS-soft ranges bias-corrected as NLOS-soft."""
+    evidence = LinkEvidence.from_classes(ranges.link_class)
+    soft = ranges.link_class == int(LinkClass.NLOS_SOFT)
+    if bias_correction and np.any(soft):
+        r = np.array(ranges.range_m, dtype=float)
+        corrected = invert_offset(run.profile, np.full(int(soft.sum()), int(LinkClass.NLOS_SOFT)),
+                                  run.ranges.range_m[soft])  # fmt: skip
+        r[soft] = np.where(np.isfinite(corrected), corrected, r[soft])
+        ranges = dataclasses.replace(ranges, range_m=r)
+    return ranges, evidence
+
+
+def _screening_counts(est, link_class: np.ndarray) -> dict[str, int]:
+    """Per link class: ranges the robust update saw, rejected, and caught (rejected or weight <
+    DOWNWEIGHT_LEVEL). Ranges of the initial fix and unused rows are not counted."""
+    st = est.range_status
+    seen = (st >= int(RangeStatus.USED)) & (st != int(RangeStatus.INIT))
+    rejected = seen & (st != int(RangeStatus.USED))
+    caught = rejected | (seen & (est.range_weight < DOWNWEIGHT_LEVEL))
+    out = {}
+    for code, name in enumerate(LINK_CLASS_NAMES[:3]):
+        c = link_class == code
+        for key, mask in zip(SCREEN_KEYS, (seen, rejected, caught), strict=True):
+            out[f"screen_{name}_{key}"] = int(np.count_nonzero(mask & c))
+    return out
+
+
 def evaluate_config(
-    run: SimulatedRun, ranges: RangeStream, config: str, cfg: LocatorConfig, keep: bool
+    run: SimulatedRun,
+    ranges: RangeStream,
+    config: str,
+    cfg: LocatorConfig,
+    keep: bool,
+    *,
+    bias_correction: bool = True,
 ) -> ConfigRun:
     """Run one locator configuration on a run's streams and score it against truth."""
-    est = run_locator(run.anchors, ranges, run.imu, run.flow, config, cfg)
+    sensors, strategy = parse_config(config)
+    evidence = None
+    if strategy is not None and strategy.truth_oracle:
+        ranges, evidence = _oracle_inputs(run, ranges, bias_correction)
+    est = run_locator(run.anchors, ranges, run.imu, run.flow, config, cfg, evidence=evidence)
     truth = run.truth
     at = est.sensor == int(ObsKind.RANGE)
     t, x, y = est.t_s[at], est.x_m[at], est.y_m[at]
@@ -96,10 +154,13 @@ def evaluate_config(
         raise ForktrackError(f"configuration {config!r} never initialised (no UWB cycle with >= 3 ranges)")
     errors, mask = position_errors(t, x, y, truth.t_s, truth.x_m, truth.y_m)
     heading = None
-    if SENSOR_CONFIGS[config] & HEADING_SENSORS:
+    if sensors & HEADING_SENSORS:
         heading, _ = heading_errors(t, est.yaw_rad[at], truth.t_s, truth.yaw_rad)
     traj = np.column_stack([x[mask], y[mask]]) if keep else None
-    return ConfigRun(errors, heading, RunMetrics.from_errors(errors), traj, dict(est.counts))
+    counts = dict(est.counts)
+    if strategy is not None:
+        counts.update(_screening_counts(est, ranges.link_class))
+    return ConfigRun(errors, heading, RunMetrics.from_errors(errors), traj, counts)
 
 
 @lru_cache(maxsize=16)
@@ -115,7 +176,9 @@ def run_one(
     run = simulate_run(loaded, run_seed_sequence(seed, loaded.name, run_index))
     ranges = correct_range_bias(run.ranges, run.profile) if bias_correction else run.ranges
     cfg = locator_config_for(loaded.scenario)
-    results = {c: evaluate_config(run, ranges, c, cfg, keep) for c in configs}
+    results = {
+        c: evaluate_config(run, ranges, c, cfg, keep, bias_correction=bias_correction) for c in configs
+    }
     link_counts = np.bincount(run.links.link_class.ravel(), minlength=4).astype(np.int64)
     truth_xy = np.column_stack([run.truth.x_m, run.truth.y_m]) if keep else None
     return RunResult(loaded.name, run_index, link_counts, results, truth_xy)
@@ -139,6 +202,26 @@ class ScenarioResult:
             per_run_heading_errors=headings if all(h is not None for h in headings) else None,
         )
 
+    def screening_summary(self, config: str) -> dict | None:
+        """Range screening of a robust configuration against the truth link classes, pooled over
+        runs: per class the ranges seen, rejected and caught, and the rates
+        ``nlos_hard_caught_fraction``, ``nlos_hard_rejected_fraction``, ``los_caught_fraction``
+        (wrongly caught LOS ranges), ``los_rejected_fraction``, ``nlos_soft_caught_fraction``.
+        None for a configuration without a robust strategy."""
+        if parse_config(config)[1] is None:
+            return None
+        tot = {}
+        for r in self.runs:
+            for k, v in r.configs[config].counts.items():
+                if k.startswith("screen_"):
+                    tot[k[len("screen_") :]] = tot.get(k[len("screen_") :], 0) + v
+        out: dict = {"counts": tot}
+        for name in LINK_CLASS_NAMES[:3]:
+            seen = tot.get(f"{name}_used", 0)
+            for key in ("caught", "rejected"):
+                out[f"{name}_{key}_fraction"] = tot.get(f"{name}_{key}", 0) / seen if seen else None
+        return out
+
 
 @dataclass
 class CampaignResult:
@@ -148,11 +231,22 @@ class CampaignResult:
     bias_correction: bool
 
 
+def _known(config: str) -> bool:
+    try:
+        parse_config(config)
+    except ForktrackError:
+        return False
+    return True
+
+
 def validate_configs(configs: Sequence[str]) -> tuple[str, ...]:
-    unknown = [c for c in configs if c not in SENSOR_CONFIGS]
+    """Configuration names: a sensor configuration (:data:`SENSOR_CONFIGS`), optionally followed
+    by robust strategies (``uwb+nlos``, ``uwb+imu+gate``; docs/nlos.md)."""
+    unknown = [c for c in configs if not _known(c)]
     if unknown:
         raise ForktrackError(
-            f"unknown configuration(s) {', '.join(unknown)}; known: {', '.join(SENSOR_CONFIGS)}",
+            f"unknown configuration(s) {', '.join(unknown)}; known: {', '.join(SENSOR_CONFIGS)}, each "
+            f"optionally followed by +<strategy> ({', '.join(ROBUST_STRATEGIES)})",
             field="--configs",
         )
     if not configs:

@@ -4,24 +4,48 @@
 - :mod:`.observations` — h(x), Jacobian H(x) and R of ranges, IMU and flow, numba-compiled;
 - :mod:`.iekf` — :func:`predict` and the pure :func:`iekf_update` (eqs. 12–18);
 - :mod:`.locator` — :func:`run_locator`: the event-driven loop, sensor configurations,
-  initialisation.
+  initialisation, :func:`parse_config`;
+- :mod:`.robust` — robust UWB updates (χ² gate, leave-one-out, Huber/Cauchy IRLS, classifier
+  evidence) selected as ``<sensors>+<strategy>`` (docs/nlos.md).
 """
 
 from forktrack.estimation.iekf import UpdateResult, iekf_update
-from forktrack.estimation.locator import SENSOR_CONFIGS, Estimate, LocatorConfig, multilaterate, run_locator
+from forktrack.estimation.locator import (
+    SENSOR_CONFIGS,
+    Estimate,
+    LocatorConfig,
+    config_names,
+    multilaterate,
+    parse_config,
+    run_locator,
+)
 from forktrack.estimation.motion import N_STATE, StateIndex, predict, process_noise, transition_matrix
 from forktrack.estimation.observations import ObsKind
+from forktrack.estimation.robust import (
+    ROBUST_STRATEGIES,
+    LinkEvidence,
+    RangeStatus,
+    RobustConfig,
+    RobustStrategy,
+)
 
 __all__ = [
     "N_STATE",
+    "ROBUST_STRATEGIES",
     "SENSOR_CONFIGS",
     "Estimate",
+    "LinkEvidence",
     "LocatorConfig",
     "ObsKind",
+    "RangeStatus",
+    "RobustConfig",
+    "RobustStrategy",
     "StateIndex",
     "UpdateResult",
+    "config_names",
     "iekf_update",
     "multilaterate",
+    "parse_config",
     "predict",
     "process_noise",
     "run_locator",

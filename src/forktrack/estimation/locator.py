@@ -17,11 +17,16 @@ code):
    (no prediction for equal stamps), then :func:`~forktrack.estimation.iekf.iekf_kernel` with that
    sensor's rows only. Every processed batch gives one output row.
 
-Sensor configurations are named in :data:`SENSOR_CONFIGS` (extend the table to add one).
+Sensor configurations are named in :data:`SENSOR_CONFIGS` (extend the table to add one). A
+configuration name may carry a robust UWB strategy, ``<sensors>+<strategy>`` (e.g. ``uwb+nlos``,
+``uwb+imu+gate``; table :data:`~forktrack.estimation.robust.ROBUST_STRATEGIES`), parsed by
+:func:`parse_config`; such configurations run :func:`~forktrack.estimation.robust.run_events_robust`
+instead of :func:`_run_events`, which stays the plain paper filter.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,6 +36,17 @@ from forktrack.errors import DataError, ForktrackError
 from forktrack.estimation.iekf import iekf_kernel, make_work
 from forktrack.estimation.motion import N_STATE, StateIndex, predict_inplace
 from forktrack.estimation.observations import ObsKind, flow_from_px4
+from forktrack.estimation.robust import (
+    _IRLS_CODES,
+    DOWNWEIGHT_LEVEL,
+    ROBUST_STRATEGIES,
+    LinkEvidence,
+    RangeStatus,
+    RobustConfig,
+    RobustStrategy,
+    combine_strategies,
+    run_events_robust,
+)
 from forktrack.streams import Anchors, FlowStream, ImuStream, RangeStream, batch_bounds, merge_batches
 
 #: name → sensors used. Sensors: "uwb" (ranges, eq. 4), "imu" (eq. 7), "flow" (eq. 5).
@@ -39,6 +55,30 @@ SENSOR_CONFIGS: dict[str, frozenset[str]] = {
     "uwb+imu": frozenset({"uwb", "imu"}),
     "uwb+imu+flow": frozenset({"uwb", "imu", "flow"}),
 }
+
+
+def parse_config(name: str) -> tuple[frozenset[str], RobustStrategy | None]:
+    """``<sensors>[+<strategy>[+<strategy>…]]`` → (sensors, robust strategy or None).
+
+    The sensor part is the longest prefix found in :data:`SENSOR_CONFIGS`; the rest are tokens of
+    :data:`~forktrack.estimation.robust.ROBUST_STRATEGIES`, combined (``uwb+gate+cauchy``)."""
+    tokens = str(name).split("+")
+    for i in range(len(tokens), 0, -1):
+        head = "+".join(tokens[:i])
+        if head in SENSOR_CONFIGS:
+            rest = tokens[i:]
+            return SENSOR_CONFIGS[head], (combine_strategies(rest) if rest else None)
+    known = ", ".join(SENSOR_CONFIGS)
+    raise ForktrackError(
+        f"unknown sensor configuration {name!r}; known: {known}, each optionally followed by "
+        f"+<strategy> ({', '.join(ROBUST_STRATEGIES)})",
+        field="config",
+    )
+
+
+def config_names(strategies: tuple[str, ...] = tuple(ROBUST_STRATEGIES)) -> list[str]:
+    """Every sensor configuration, alone and with each named robust strategy."""
+    return [s if not r else f"{s}+{r}" for s in SENSOR_CONFIGS for r in ("", *strategies)]
 
 
 @dataclass(frozen=True)
@@ -64,6 +104,8 @@ class LocatorConfig:
     max_iter: int = 50  #: IEKF iteration limit (paper §5)
     tol: float = 1e-4  #: IEKF stop: relative decrease of Γ (paper §5 "minimum cost goal")
     unknown_anchor: str = "error"  #: "error" (DataError) or "skip" (drop and count)
+    #: parameters of the robust strategies (docs/nlos.md)
+    robust: RobustConfig = field(default_factory=RobustConfig)
 
     def __post_init__(self) -> None:
         if self.unknown_anchor not in ("error", "skip"):
@@ -95,6 +137,12 @@ class Estimate:
     nis: np.ndarray  #: NIS at the prior linearisation (NaN for the initial fix)
     state: np.ndarray  #: full posterior state (n, 8), columns by StateIndex
     counts: dict[str, int] = field(default_factory=dict)
+    #: per input range row: :class:`~forktrack.estimation.robust.RangeStatus` code
+    range_status: np.ndarray | None = None
+    #: per input range row: effective weight R/R_eff (1 used as is, 0 rejected, NaN not used)
+    range_weight: np.ndarray | None = None
+    rejected: np.ndarray | None = None  #: per output row: ranges rejected by the update
+    downweighted: np.ndarray | None = None  #: per output row: ranges with weight < DOWNWEIGHT_LEVEL
 
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
@@ -109,21 +157,29 @@ def run_locator(
     cfg: LocatorConfig | None = None,
     *,
     range_sigma_m: np.ndarray | None = None,
+    evidence: LinkEvidence | None = None,
 ) -> Estimate:
-    """Run the IEKF locator with the sensors of ``config_name`` over the streams.
+    """Run the IEKF locator with the sensors (and robust strategy) of ``config_name``.
 
     Ranges must already be bias-corrected if wanted. ``range_sigma_m`` optionally gives a σ [m]
     per range row (e.g. a channel profile's σ(d)); otherwise ``cfg.range_sigma_m`` is used.
+    ``evidence`` gives per-range-row NLOS probabilities from a classifier (rows as ``ranges``);
+    strategies with the classifier block use it (``cls``/``oracle`` require it, ``nlos`` uses it
+    when given). Ranges the classifier calls NLOS-soft should already be bias-corrected as such.
     """
     cfg = cfg or LocatorConfig()
-    sensors = _sensors(config_name, imu, flow)
+    sensors, strategy = _sensors(config_name, imu, flow)
+    if evidence is not None and len(evidence) != len(ranges):
+        raise DataError(f"evidence has {len(evidence)} rows, ranges {len(ranges)}", field="evidence")
+    if strategy is not None and strategy.evidence_required and evidence is None:
+        raise DataError(f"configuration {config_name!r} needs per-range NLOS evidence", field="evidence")
     counts: dict[str, int] = {}
-    uwb = _prepare_ranges(anchors, ranges, range_sigma_m, cfg, counts)
+    uwb, kept = _prepare_ranges(anchors, ranges, range_sigma_m, cfg, counts)
     imu_t, imu_y = _prepare_imu(imu if "imu" in sensors else None, counts)
     flow_t, flow_y, flow_dt = _prepare_flow(flow if "flow" in sensors else None, cfg, counts)
     init = _initialise(anchors.positions(), uwb, imu_t, imu_y, cfg, counts)
     if init is None:
-        return _empty_estimate(counts)
+        return _empty_estimate(counts, len(ranges))
     b0, x0, P0, t0 = init
     batch_t, bounds, rows, rng, var = uwb
     imu_keep = np.flatnonzero(imu_t > t0)
@@ -141,23 +197,71 @@ def run_locator(
     out[0][0], out[1][0], out[2][0] = x0, P0[:2, :2].reshape(4)[[0, 1, 3]], t0
     out[3][0], out[4][0], out[5][0], out[6][0] = ObsKind.RANGE, 0, True, np.nan
     max_m = int(max(4, np.max(np.diff(bounds), initial=0)))
-    _run_events(
-        x0.copy(), P0.copy(), t0, codes, idx, ev_t, bounds, rows, rng, var, anchors.positions(),
-        imu_y, imu_var, flow_y, flow_dt, flow_var, cfg.tag_z_m, np.asarray(cfg.flow_lever_arm_m, float),
-        cfg.jerk_sigma**2, cfg.yaw_accel_density, cfg.max_iter, cfg.tol, max_m, *out,
-    )  # fmt: skip
-    return _make_estimate(out, counts)
+    status = np.full(rng.shape[0], int(RangeStatus.USED), dtype=np.int64)
+    weight = np.ones(rng.shape[0])
+    rej = np.zeros(n_out, np.int64)
+    down = np.zeros(n_out, np.int64)
+    if strategy is None:
+        _run_events(
+            x0.copy(), P0.copy(), t0, codes, idx, ev_t, bounds, rows, rng, var, anchors.positions(),
+            imu_y, imu_var, flow_y, flow_dt, flow_var, cfg.tag_z_m, np.asarray(cfg.flow_lever_arm_m, float),
+            cfg.jerk_sigma**2, cfg.yaw_accel_density, cfg.max_iter, cfg.tol, max_m, *out,
+        )  # fmt: skip
+    else:
+        rc = cfg.robust
+        use_cls = strategy.classifier and evidence is not None
+        if use_cls:
+            p_soft = np.ascontiguousarray(np.asarray(evidence.p_soft, float)[kept])
+            p_hard = np.ascontiguousarray(np.asarray(evidence.p_hard, float)[kept])
+        else:
+            p_soft = p_hard = np.zeros(rng.shape[0])
+        mode = _IRLS_CODES[strategy.irls]
+        gate_thr, loo_thr = rc.thresholds()
+        kc = rc.huber_k if strategy.irls == "huber" else rc.cauchy_c
+        params = np.array([gate_thr, loo_thr, rc.loo_min_ranges, kc, rc.hard_reject_probability,
+                           rc.soft_var_scale, rc.hard_var_scale])  # fmt: skip
+        run_events_robust(
+            x0.copy(), P0.copy(), t0, codes, idx, ev_t, bounds, rows, rng, var, p_soft, p_hard,
+            anchors.positions(), imu_y, imu_var, flow_y, flow_dt, flow_var, cfg.tag_z_m,
+            np.asarray(cfg.flow_lever_arm_m, float), cfg.jerk_sigma**2, cfg.yaw_accel_density, cfg.max_iter,
+            cfg.tol, max_m, use_cls, strategy.gate, strategy.loo, mode, params, rc.reopen_cycles, *out,
+            rej, down, status, weight,
+        )  # fmt: skip
+    # ranges of the cycles up to the initial fix: not used, or used by the fix
+    status[: bounds[b0]] = int(RangeStatus.NOT_USED)
+    status[bounds[b0] : bounds[b0 + 1]] = int(RangeStatus.INIT)
+    weight[: bounds[b0]] = np.nan
+    est = _make_estimate(out, counts)
+    return _with_diagnostics(est, len(ranges), kept, status, weight, rej, down, strategy)
 
 
-def _sensors(config_name: str, imu: ImuStream | None, flow: FlowStream | None) -> frozenset[str]:
-    if config_name not in SENSOR_CONFIGS:
-        known = ", ".join(SENSOR_CONFIGS)
-        raise ForktrackError(f"unknown sensor configuration {config_name!r}; known: {known}", field="config")
-    sensors = SENSOR_CONFIGS[config_name]
+def _with_diagnostics(est: Estimate, n_rows, kept, status, weight, rej, down, strategy) -> Estimate:
+    """Per-row status/weight on the input rows, per-update counts, and their totals in counts."""
+    full_status = np.full(n_rows, int(RangeStatus.NOT_USED), dtype=np.int64)
+    full_weight = np.full(n_rows, np.nan)
+    full_status[kept] = status
+    full_weight[kept] = weight
+    c = est.counts
+    if strategy is not None:  # the base configurations keep their counts unchanged
+        for code in RangeStatus:
+            if code != RangeStatus.NOT_USED:
+                c[f"ranges_{code.name.lower()}"] = int(np.count_nonzero(status == code))
+        used = status == RangeStatus.USED
+        c["ranges_downweighted"] = int(np.count_nonzero(used & (weight < DOWNWEIGHT_LEVEL)))
+    if strategy is not None and est.iterations.shape[0] > 1:
+        none_left = (est.sensor[1:] == int(ObsKind.RANGE)) & (est.iterations[1:] == 0) & (rej[1:] > 0)
+        c["uwb_all_rejected"] = int(np.count_nonzero(none_left))
+        c["update_failed"] -= c["uwb_all_rejected"]
+    return dataclasses.replace(est, range_status=full_status, range_weight=full_weight, rejected=rej,
+                               downweighted=down)  # fmt: skip
+
+
+def _sensors(config_name: str, imu: ImuStream | None, flow: FlowStream | None):
+    sensors, strategy = parse_config(config_name)
     for name, stream in (("imu", imu), ("flow", flow)):
         if name in sensors and stream is None:
             raise DataError(f"configuration {config_name!r} needs a {name} stream", field=name)
-    return sensors
+    return sensors, strategy
 
 
 def _event_rows(codes, idx, kept, times):
@@ -214,7 +318,7 @@ def _prepare_ranges(anchors, ranges, range_sigma_m, cfg, counts):
     counts["uwb_cycles_empty"] = counts["uwb_cycles"] - int(bounds.shape[0] - 1)
     batch_t = np.ascontiguousarray(ranges.t_s[keep][bounds[1:] - 1], dtype=float)
     return (batch_t, bounds, np.ascontiguousarray(rows[keep]), np.ascontiguousarray(r[keep]),
-            np.ascontiguousarray(sigma[keep] ** 2))  # fmt: skip
+            np.ascontiguousarray(sigma[keep] ** 2)), np.flatnonzero(keep)  # fmt: skip
 
 
 def _prepare_imu(imu: ImuStream | None, counts) -> tuple[np.ndarray, np.ndarray]:
@@ -313,9 +417,12 @@ def _make_estimate(out, counts: dict[str, int]) -> Estimate:
                     cov[:, 1].copy(), cov[:, 2].copy(), code, it, conv, nis, state, counts)  # fmt: skip
 
 
-def _empty_estimate(counts: dict[str, int]) -> Estimate:
+def _empty_estimate(counts: dict[str, int], n_rows: int = 0) -> Estimate:
     counts.update(updates_uwb=0, updates_imu=0, updates_flow=0, not_converged=0, update_failed=0)
-    return _make_estimate(_alloc_out(0), counts)
+    est = _make_estimate(_alloc_out(0), counts)
+    return dataclasses.replace(est, range_status=np.full(n_rows, int(RangeStatus.NOT_USED), dtype=np.int64),
+                               range_weight=np.full(n_rows, np.nan), rejected=np.zeros(0, np.int64),
+                               downweighted=np.zeros(0, np.int64))  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")
