@@ -97,4 +97,14 @@ def test_bad_logs(run_b, tmp_path, capsys):
 
 def test_unknown_config(run_b, tmp_path, capsys):
     assert main(["locate", str(run_b), "--config", "uwb+lidar", "--out", str(tmp_path / "o")]) == 2
-    assert "unknown configuration 'uwb+lidar'" in capsys.readouterr().err
+    assert "--config: unknown robust strategy 'lidar'" in capsys.readouterr().err
+    assert main(["locate", str(run_b), "--config", "lidar", "--out", str(tmp_path / "o")]) == 2
+    assert "--config: unknown sensor configuration 'lidar'" in capsys.readouterr().err
+    assert main(["locate", str(run_b), "--config", "uwb+oracle", "--out", str(tmp_path / "o")]) == 2
+    assert "needs per-range NLOS evidence" in capsys.readouterr().err
+
+
+def test_locate_robust_config(run_b, tmp_path):
+    assert main(["locate", str(run_b), "--config", "uwb+nlos", "--out", str(tmp_path / "o")]) == 0
+    info = _estimate(tmp_path / "o")[1]
+    assert info["metrics"]["position"]["mae_m"] < 0.15

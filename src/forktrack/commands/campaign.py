@@ -76,12 +76,12 @@ def summary_table(summary: dict) -> str:
     for name, s in summary["scenarios"].items():
         lines.append(f"{name} ({s['runs']} runs)")
         lines.append(
-            f"  {'configuration':<14} {'MAE [m]':>8} {'95% CI [m]':>17} {'RMSE':>6} {'p95':>6} {'max':>6}"
+            f"  {'configuration':<22} {'MAE [m]':>8} {'95% CI [m]':>17} {'RMSE':>6} {'p95':>6} {'max':>6}"
         )
         for c, m in s["configs"].items():
             lo, hi = m["mae_ci95_m"]
             lines.append(
-                f"  {c:<14} {m['mae_m']:8.3f} [{lo:6.3f}, {hi:6.3f}] {m['rmse_m']:6.3f} {m['p95_m']:6.3f} "
+                f"  {c:<22} {m['mae_m']:8.3f} [{lo:6.3f}, {hi:6.3f}] {m['rmse_m']:6.3f} {m['p95_m']:6.3f} "
                 f"{m['max_m']:6.3f}"
             )
     return "\n".join(lines)

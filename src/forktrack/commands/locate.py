@@ -31,7 +31,7 @@ import numpy as np
 from ..campaign import HEADING_SENSORS, correct_range_bias
 from ..channel import get_profile
 from ..errors import DataError, ForktrackError
-from ..estimation import SENSOR_CONFIGS, Estimate, LocatorConfig, ObsKind, run_locator
+from ..estimation import Estimate, LocatorConfig, ObsKind, parse_config, run_locator
 from ..io.atomic import atomic_write_text
 from ..io.run_dir import RunInputs, read_run_dir, read_streams
 from ..metrics import RunMetrics, heading_errors, position_errors
@@ -84,12 +84,15 @@ def _profile_for(inputs: RunInputs, profile: str | None, bias_correction: bool):
 
 
 def _check_config(config: str, inputs: RunInputs) -> None:
-    if config not in SENSOR_CONFIGS:
-        raise ForktrackError(
-            f"unknown configuration {config!r}; known: {', '.join(SENSOR_CONFIGS)}", field="--config"
-        )
+    try:
+        sensors, strategy = parse_config(config)
+    except ForktrackError as exc:
+        raise ForktrackError(exc.reason, field="--config") from None
+    if strategy is not None and strategy.evidence_required:
+        reason = f"configuration {config!r} needs per-range NLOS evidence from a classifier"
+        raise ForktrackError(reason, field="--config")
     for sensor, stream in (("imu", inputs.imu), ("flow", inputs.flow)):
-        if sensor in SENSOR_CONFIGS[config] and stream is None:
+        if sensor in sensors and stream is None:
             raise ForktrackError(
                 f"configuration {config!r} needs {sensor} data (give --{sensor})", field="--config"
             )
@@ -112,7 +115,7 @@ def metrics_of(est: Estimate, inputs: RunInputs, config: str) -> dict | None:
         return None
     errors, mask = position_errors(est.t_s, est.x_m, est.y_m, truth.t_s, truth.x_m, truth.y_m)
     out = {"evaluated": int(mask.sum()), "position": RunMetrics.from_errors(errors).as_dict()}
-    if SENSOR_CONFIGS[config] & HEADING_SENSORS and np.isfinite(truth.yaw_rad).all():
+    if parse_config(config)[0] & HEADING_SENSORS and np.isfinite(truth.yaw_rad).all():
         h, _ = heading_errors(est.t_s, est.yaw_rad, truth.t_s, truth.yaw_rad)
         out["heading_mae_rad"] = float(np.mean(h))
     return out

@@ -57,6 +57,9 @@ def summary_dict(result) -> dict:
         for c in result.configs:
             s = sr.config_summary(c)
             configs[c] = {k: s[k] for k in SUMMARY_KEYS}
+            screening = sr.screening_summary(c)
+            if screening is not None:
+                configs[c]["screening"] = screening
         scenarios[name] = {
             "runs": len(sr.runs),
             "link_time_fraction": sr.link_time_fraction(),
@@ -112,6 +115,7 @@ def report_markdown(summary: dict) -> str:
     lines = ["# forktrack campaign report", "", f"Seed {summary['seed']}. {summary['evaluation']}.", ""]
     for name, s in summary["scenarios"].items():
         ltf = s["link_time_fraction"]
+        screened: list[tuple[str, dict]] = []
         lines += [
             f"## {name} ({s['runs']} runs)",
             "",
@@ -123,17 +127,40 @@ def report_markdown(summary: dict) -> str:
         ]
         for c, m in s["configs"].items():
             h = "—" if m["heading_mae_rad"] is None else f"{m['heading_mae_rad']:.3f}"
+            if "screening" in m:
+                screened.append((c, m["screening"]))
             lo, hi = m["mae_ci95_m"]
             lines.append(
                 f"| {c} | {m['mae_m']:.3f} | [{lo:.3f}, {hi:.3f}] | {m['rmse_m']:.3f} | {m['p50_m']:.3f} | "
                 f"{m['p95_m']:.3f} | {m['max_m']:.3f} | {h} |"
             )
+        if screened:
+            lines += _screening_table(screened)
         lines += [
             "",
             f"![trajectories]({name}-trajectories.png) ![MAE]({name}-mae.png) ![ECDF]({name}-ecdf.png)",
             "",
         ]
     return "\n".join(lines)
+
+
+def _pct(x: float | None) -> str:
+    return "—" if x is None else f"{x:.1%}"
+
+
+def _screening_table(screened: list[tuple[str, dict]]) -> list[str]:
+    """Markdown rows: what each robust configuration did to the ranges, by true link class."""
+    lines = [
+        "",
+        "| robust configuration | NLOS-hard caught | NLOS-hard rejected | LOS wrongly caught |",
+        "|---|---|---|---|",
+    ]
+    for c, sc in screened:
+        lines.append(
+            f"| {c} | {_pct(sc['nlos_hard_caught_fraction'])} | {_pct(sc['nlos_hard_rejected_fraction'])} "
+            f"| {_pct(sc['los_caught_fraction'])} |"
+        )
+    return lines
 
 
 def write_campaign_outputs(result, out: Path, *, figures: bool = True) -> list[Path]:
