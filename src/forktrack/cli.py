@@ -242,10 +242,104 @@ def paper_cmd(
     typer.echo(f"wrote {out}/report.md, summary.json, runs.csv and figures in {wall:.1f} s")
 
 
-@app.command("ros-node", context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
+# --- channel: learn channel profiles from measurements, validate them (issue 5) -----------------
+channel_app = typer.Typer(
+    help="Learn UWB channel profiles from measurements and validate profiles against them.",
+    no_args_is_help=True,
+    rich_markup_mode=None,
+)
+app.add_typer(channel_app, name="channel")
+DataArgs = Annotated[list[str], typer.Argument(help="Data sets: kolakowski / hanyang folders or table CSVs.")]
+RangeColumn = Annotated[str, typer.Option("--range-column", help="Kolakowski: dist_m or dist_raw_m.")]
+
+
+@channel_app.command("fit")
+def channel_fit_cmd(
+    data: DataArgs,
+    out: Annotated[Path, typer.Option("--out", help="Profile YAML to write.")],
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of split, TPE and MLPs.")] = 0,
+    trials: Annotated[int, typer.Option("--trials", min=1, help="Optuna trials per class+quantity.")] = 12,
+    folds: Annotated[int, typer.Option("--folds", min=2, help="Grouped CV folds.")] = 4,
+    holdout: Annotated[
+        float, typer.Option("--holdout", min=0.0, max=0.9, help="Fraction of set-ups held out.")
+    ] = 0.25,
+    workers: Annotated[int, typer.Option("--workers", min=1, help="Processes (parallel studies).")] = 2,
+    base: Annotated[str, typer.Option("--base", help="Profile for classes without data, or none.")] = (
+        "gtec-2020"
+    ),
+    nlos_hard_offset: Annotated[str, typer.Option("--nlos-hard-offset", help="zero (paper) | fit.")] = "zero",
+    range_column: RangeColumn = "dist_m",
+    name: Annotated[str | None, typer.Option("--name", help="Profile name (default: file stem).")] = None,
+) -> None:
+    """Fit per-class offset / σ / RSS curves: MLPs chosen by optuna TPE on grouped-CV likelihood."""
+    from .channel.fit import FitConfig
+    from .commands.channel import fit_report_lines, fit_with_progress
+
+    cfg = FitConfig(
+        seed=seed, trials=trials, folds=folds, holdout=holdout, workers=workers,
+        base=None if base == "none" else base, nlos_hard_offset=nlos_hard_offset,
+    )  # fmt: skip
+    report = fit_with_progress(data, out, cfg, name=name, range_column=range_column)
+    for line in fit_report_lines(report):
+        typer.echo(line)
+
+
+@channel_app.command("validate")
+def channel_validate_cmd(
+    profile: Annotated[str, typer.Argument(help="Profile name (gtec-2020, ...) or YAML file.")],
+    data: DataArgs,
+    out: Annotated[Path, typer.Option("--out", help="Output directory (created).")],
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the simulated draws.")] = 0,
+    bin_m: Annotated[float, typer.Option("--bin", help="Distance bin width [m].")] = 1.0,
+    split: Annotated[str, typer.Option("--split", help="auto | holdout | all.")] = "auto",
+    holdout_of: Annotated[
+        str | None, typer.Option("--holdout-of", help="Use the held-out set-ups of this fitted profile.")
+    ] = None,
+    range_column: RangeColumn = "dist_m",
+) -> None:
+    """Simulated vs measured range error and RSS per class: summary.json (KS, W1) and figures."""
+    from .commands.channel import summary_lines, validate_to_dir
+
+    summary = validate_to_dir(
+        profile, data, out, seed=seed, bin_m=bin_m, split=split, holdout_of=holdout_of,
+        range_column=range_column,
+    )  # fmt: skip
+    for line in summary_lines(summary):
+        typer.echo(line)
+    typer.echo(f"wrote {out}/summary.json and {len(summary['figures'])} figures")
+
+
+@channel_app.command("replica")
+def channel_replica_cmd(
+    data: Annotated[str, typer.Argument(help="The kolakowski-2018-apartment folder.")],
+    out: Annotated[Path, typer.Option("--out", help="Output directory (created).")],
+    profile: Annotated[str, typer.Option("--profile", help="Channel profile name or file.")] = "gtec-2020",
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the simulated draws.")] = 0,
+) -> None:
+    """Apartment replica: tracer class vs data-set label (confusion), range errors side by side."""
+    from .commands.channel import replica_to_dir
+
+    s = replica_to_dir(data, profile, out, seed=seed)
+    typer.echo(f"tracer class vs label over {sum(map(sum, s['matrix']))} placements ({s['walls']} walls):")
+    typer.echo("label \\ tracer " + " ".join(f"{c:>9}" for c in s["columns"]))
+    for name, row in zip(s["rows"], s["matrix"], strict=True):
+        typer.echo(f"{name:<15} " + " ".join(f"{v:>9}" for v in row))
+    for name, r in s["range_error_m"].items():
+        ks = "-" if r["ks"] is None else f"{r['ks']:.3f}"
+        w1 = "-" if r["wasserstein"] is None else f"{r['wasserstein']:.3f}"
+        typer.echo(f"  {name:<9} range error: measured n={r['n_measured']}, simulated n={r['n_simulated']}, "
+                   f"KS {ks}, W1 {w1} m")  # fmt: skip
+    typer.echo(f"wrote {out}/replica.json and {s['figures'][0]}")
+
+
+@app.command(
+    "ros-node",
+    add_help_option=False,
+    context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+)
 def ros_node_cmd(ctx: typer.Context) -> None:
     """Live ROS 1 kfpos node: subscribes the paper's topics, publishes /gtec/kfpos (needs rospy;
-    run it from a virtualenv of the system Python, docs/ros.md). Options: `ros-node --help`."""
+    run it from a virtualenv of the system Python, docs/ros.md). `ros-node --help` lists options."""
     from .ros.node import main as node_main
 
     raise typer.Exit(node_main(list(ctx.args)))

@@ -240,6 +240,8 @@ class Node:
 def main(argv: list[str] | None = None) -> int:
     """Run the node until shutdown (Ctrl-C, rosnode kill). Returns the exit status (2: bad options)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    if "-h" in argv or "--help" in argv:
+        build_parser().parse_args(argv)  # prints the options and exits 0, with or without rospy
     try:
         import rospy
     except ImportError:

@@ -1,0 +1,232 @@
+"""Replica of the Kolakowski apartment: tracer classes vs the data set's labels (paper §3,
+"Simulation Accuracy").
+
+The floor plan of ``original/dataset_description.pdf`` is vector graphics: walls are grey strokes
+6 pt wide, anchors red and tags green diamonds. :func:`apartment_plan` reads them from the PDF's
+content streams (no PDF library needed), and maps drawing points to metres with the affine map
+fitted (least squares) to the diamonds' centres and the positions in ``anchors.csv`` /
+``tags.csv`` (≈ 52 pt per metre, y flipped; residuals reported). Wall thickness is the stroke
+width in metres (≈ 0.12 m), wall height 2.6 m, tag and anchor at 1.0 m (the data set gives no
+heights). Furniture is not in the plan, so links labelled NLOS because of furniture come out LOS.
+
+:func:`class_confusion` traces every file's anchor–tag link and counts (label, tracer class).
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+import zlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import DataError
+from ..streams import LINK_CLASS_NAMES
+from .datasets import KOLAKOWSKI, KOLAKOWSKI_LABELS
+
+KOLAKOWSKI_PREFIX = f"{KOLAKOWSKI}:"
+
+WALL_RGB = b"0.501961 0.501961 0.501961 RG"
+_NUM = rb"(-?\d+(?:\.\d+)?)"
+_SEG = re.compile(
+    rb"q (-?[\d.]+) 0 0 1 0 0 cm\n" + _NUM + b" " + _NUM + b" m " + _NUM + b" " + _NUM + b" l S"
+)
+_DIAMOND = re.compile(_NUM + b" " + _NUM + b" m " + _NUM + b" " + _NUM + b" l " + _NUM + b" " + _NUM + b" l")
+ANCHOR_RGB, TAG_RGB = b"0.890196 0.101961 0.109804 rg", b"0.2 0.627451 0.172549 rg"
+
+
+def _streams(pdf: Path) -> list[bytes]:
+    raw = pdf.read_bytes()
+    out = []
+    for s in re.findall(rb"stream\r?\n(.*?)\r?\nendstream", raw, re.S):
+        try:
+            out.append(zlib.decompress(s))
+        except zlib.error:
+            continue
+    return out
+
+
+def _diamonds(stream: bytes) -> np.ndarray:
+    """Centres (x, y) [pt] of the filled diamonds (top, right, bottom vertices → centre)."""
+    pts = []
+    for m in _DIAMOND.finditer(stream):
+        x0, y0, _, _, x2, y2 = (float(v) for v in m.groups())
+        if abs(x0 - x2) < 1e-3 and y0 > y2:
+            pts.append((x0, 0.5 * (y0 + y2)))
+    return np.unique(np.round(np.array(pts, dtype=float).reshape(-1, 2), 3), axis=0)
+
+
+def _by_fill(stream: bytes) -> list[tuple[bytes, bytes]]:
+    """(fill colour command, the drawing up to the next fill colour) pieces of a content stream."""
+    marks = list(re.finditer(rb"[\d.]+ [\d.]+ [\d.]+ rg", stream))
+    ends = [m.start() for m in marks[1:]] + [len(stream)] if marks else []
+    return [(m.group(0), stream[m.end() : e]) for m, e in zip(marks, ends, strict=True)]
+
+
+def _read_xy(path: Path) -> dict[int, tuple[float, float]]:
+    with open(path, newline="") as f:
+        return {int(r["location"]): (float(r["x"]), float(r["y"])) for r in csv.DictReader(f)}
+
+
+def _match(sets_pt: list[np.ndarray], sets_m: list[dict[int, tuple[float, float]]], scale: float):
+    """Pair every CSV position with a diamond. The map is first taken as x = x_pt/scale,
+    y = −y_pt/scale plus an offset; the offset is chosen among the anchor-1-to-diamond candidates by
+    the smallest total nearest-diamond distance (legend diamonds are then never picked)."""
+
+    def rough(p: np.ndarray) -> np.ndarray:
+        return np.c_[p[:, 0] / scale, -p[:, 1] / scale]
+
+    m_all = [np.array([m[i] for i in sorted(m)]) for m in sets_m]
+    best = None
+    for cand in rough(sets_pt[0]):
+        off = m_all[0][0] - cand
+        cost = sum(np.min(np.hypot(*(rough(p)[:, None, :] + off - m[None]).T), axis=1).sum()
+                   for p, m in zip(sets_pt, m_all, strict=True))  # fmt: skip
+        if best is None or cost < best[0]:
+            best = (cost, off)
+    src, dst = [], []
+    for p, m in zip(sets_pt, m_all, strict=True):
+        r = rough(p) + best[1]
+        src.append(p[[int(np.argmin(np.hypot(*(r - q).T))) for q in m]])
+        dst.append(m)
+    return np.vstack(src), np.vstack(dst)
+
+
+def apartment_plan(root: str | Path) -> dict[str, Any]:
+    """Walls [m] and the fitted pt → m map of the Kolakowski apartment (``root``: the data set)."""
+    root = Path(root)
+    pdf = root / "original" / "dataset_description.pdf"
+    if not pdf.is_file():
+        raise DataError("floor plan PDF not found", file=pdf)
+    streams = _streams(pdf)
+    segs: list[tuple] = []
+    anchors_pt: list[np.ndarray] = []
+    tags_pt: list[np.ndarray] = []
+    for s in streams:
+        w = re.search(rb"\n([\d.]+) w\n", s)
+        if WALL_RGB in s and w and float(w.group(1)) >= 5.0:  # walls: 6 pt grey strokes
+            width = float(w.group(1))
+            for m in _SEG.finditer(s):
+                sx, x0, y0, x1, y1 = (float(v) for v in m.groups())
+                segs.append((sx * x0, y0, sx * x1, y1, width))
+        for colour, chunk in _by_fill(s):
+            if colour == ANCHOR_RGB:
+                anchors_pt.append(_diamonds(chunk))
+            elif colour == TAG_RGB:
+                tags_pt.append(_diamonds(chunk))
+    if not segs or not anchors_pt or not tags_pt:
+        raise DataError("no walls / anchor and tag markers found in the floor plan", file=pdf)
+    anchors_pt, tags_pt = (np.unique(np.vstack(p), axis=0) for p in (anchors_pt, tags_pt))
+    anchors, tags = _read_xy(root / "original" / "anchors.csv"), _read_xy(root / "original" / "tags.csv")
+    src, dst = _match([anchors_pt, tags_pt], [anchors, tags], 52.0)
+    design = np.c_[src, np.ones(len(src))]
+    coef, *_ = np.linalg.lstsq(design, dst, rcond=None)  # (3, 2): [x_pt, y_pt, 1] → [x_m, y_m]
+    resid = np.hypot(*(design @ coef - dst).T)
+    scale = float(np.sqrt(abs(np.linalg.det(coef[:2]))))
+    walls = []
+    for x0, y0, x1, y1, w in segs:
+        (a, b) = np.array([[x0, y0, 1.0], [x1, y1, 1.0]]) @ coef
+        if np.hypot(*(b - a)) > 1e-6:
+            walls.append((*a, *b, w * scale, 2.6))
+    return {"walls": walls, "anchors": anchors, "tags": tags, "pt_to_m": coef.tolist(),
+            "fit_residual_max_m": float(resid.max()), "m_per_pt": scale}  # fmt: skip
+
+
+def class_confusion(root: str | Path, *, height_m: float = 1.0) -> dict[str, Any]:
+    """Trace every measured anchor–tag pair in the replica; confusion of label vs tracer class."""
+    from ..scene.building import build_scene
+    from ..scene.tracer import trace_links
+
+    root = Path(root)
+    plan = apartment_plan(root)
+    scene = build_scene(plan["walls"])
+    with open(root / "original" / "pairs.csv", newline="") as f:
+        pairs = {
+            int(r["file_number"]): (int(r["anchor_location"]), int(r["tag_location"]))
+            for r in csv.DictReader(f)
+        }
+    with open(root / "original" / "labels.csv", newline="") as f:
+        labels = {int(r["file_id"]): r["label"].strip() for r in csv.DictReader(f)}
+    matrix = np.zeros((3, 4), dtype=int)  # rows: data-set label class, columns: tracer class
+    links = []
+    for fid in sorted(pairs):
+        a, t = pairs[fid]
+        tr = trace_links(
+            scene, np.array([*plan["tags"][t], height_m]), np.array([[*plan["anchors"][a], height_m]])
+        )
+        c_true, c_sim = int(KOLAKOWSKI_LABELS[labels[fid]]), int(tr.link_class[0, 0])
+        matrix[c_true, c_sim] += 1
+        path = float(tr.path_m[0, 0])
+        links.append({
+            "file_id": fid, "label": LINK_CLASS_NAMES[c_true], "tracer": LINK_CLASS_NAMES[c_sim],
+            "distance_m": float(tr.distance_m[0, 0]), "path_m": path if np.isfinite(path) else None,
+        })  # fmt: skip
+    return {
+        "rows": list(LINK_CLASS_NAMES[:3]), "columns": list(LINK_CLASS_NAMES), "matrix": matrix.tolist(),
+        "agreement": float(np.trace(matrix[:, :3]) / matrix.sum()), "links": links,
+        "walls": len(plan["walls"]), "fit_residual_max_m": plan["fit_residual_max_m"],
+    }  # fmt: skip
+
+
+def replica_comparison(root: str | Path, profile, *, seed: int = 0) -> dict[str, Any]:
+    """:func:`class_confusion` plus, for every placement with rangings, as many simulated ranges
+    (tracer class and path, ``profile``) as were measured; range errors r − d [m] (d the direct
+    distance) compared per data-set label (KS, W₁; links the tracer puts OUT have no simulated
+    ranges). Returns the JSON-ready summary and the per-label error samples."""
+    from ..sensors.uwb import simulate_ranges
+    from .datasets import read_kolakowski
+    from .validate import compare
+
+    conf = class_confusion(root)
+    table = read_kolakowski(root)
+    rng = np.random.default_rng(seed)
+    meas: dict[str, list] = {k: [] for k in LINK_CLASS_NAMES[:3]}
+    sim: dict[str, list] = {k: [] for k in LINK_CLASS_NAMES[:3]}
+    for link in conf["links"]:
+        rows = table.group == f"{KOLAKOWSKI_PREFIX}{link['file_id']}"
+        n = int(rows.sum())
+        link["rangings"] = n
+        if n == 0:
+            continue
+        e = table.error_m[rows]
+        meas[link["label"]].append(e)
+        link["measured_error_mean_m"], link["measured_error_std_m"] = float(e.mean()), float(e.std())
+        c = LINK_CLASS_NAMES.index(link["tracer"])
+        if c == 3:
+            continue
+        s = simulate_ranges(np.arange(n, dtype=float), np.array([0]), np.full((n, 1), c),
+                            np.full((n, 1), link["path_m"]), profile, rng)  # fmt: skip
+        es = s.range_m - link["distance_m"]
+        sim[link["label"]].append(es)
+        link["simulated_error_mean_m"] = float(es.mean()) if es.size else None
+        link["simulated_error_std_m"] = float(es.std()) if es.size else None
+    cat = {k: (np.concatenate(v) if v else np.empty(0)) for k, v in meas.items()}
+    cat_s = {k: (np.concatenate(v) if v else np.empty(0)) for k, v in sim.items()}
+    conf["profile"] = profile.name
+    conf["range_error_m"] = {k: compare(cat[k], cat_s[k]) for k in cat}
+    return conf | {"_samples": (cat, cat_s)}
+
+
+def write_replica_figure(summary: dict[str, Any], out_dir: Path) -> Path:
+    """Measured vs simulated range-error distributions per label, side by side (box plots)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    meas, sim = summary["_samples"]
+    names = [k for k in meas if meas[k].size]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for i, k in enumerate(names):
+        data = [meas[k], sim[k] if sim[k].size else np.array([np.nan])]
+        ax.boxplot(data, positions=[3 * i, 3 * i + 1], widths=0.8, showfliers=False)
+    ax.set_xticks([3 * i + 0.5 for i in range(len(names))], [f"{k}\nmeasured | simulated" for k in names])
+    ax.set(ylabel="range error r − d [m]", title=f"Kolakowski apartment replica ({summary['profile']})")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    p = Path(out_dir) / "replica_range_error.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return p

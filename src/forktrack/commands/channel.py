@@ -1,0 +1,171 @@
+"""`forktrack channel fit` and `forktrack channel validate` (docs/channel-learning.md)."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import DataError, ProfileError
+
+
+def _atomic_json(doc: Any, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def fit_to_file(data: Sequence[str | Path], out: Path, cfg, *, name: str | None = None,
+                range_column: str = "dist_m", progress=None) -> dict[str, Any]:  # fmt: skip
+    """Read the data sets, hold out groups, fit (:func:`forktrack.channel.fit.fit_profile`), write
+    the profile YAML to ``out``; return a short report (rows, CV scores per class)."""
+    try:
+        from .. import channel
+        from ..channel import fit as fitmod
+        from ..channel.datasets import read_all
+    except ImportError as e:  # pragma: no cover - only without the `fit` extra
+        raise DataError(f"`channel fit` needs the fit extra (pip install 'forktrack[fit]'): {e}") from None
+    for mod in ("sklearn", "optuna"):
+        try:
+            __import__(mod)
+        except ImportError:
+            raise DataError(f"`channel fit` needs {mod}: pip install 'forktrack[fit]'") from None
+    table = read_all(data, range_column=range_column)
+    held_groups = fitmod.holdout_groups(table, cfg.holdout, cfg.seed)
+    held = np.isin(table.group, held_groups)
+    profile = fitmod.fit_profile(
+        table.select(~held), cfg, name=name or out.stem, held=table.select(held), held_groups=held_groups,
+        progress=progress,
+    )  # fmt: skip
+    out.parent.mkdir(parents=True, exist_ok=True)
+    channel.save_profile(profile, out)
+    report = {"profile": str(out), "rows": len(table), "held_out_rows": int(held.sum()), "classes": {}}
+    for key, cls in profile.extras["classes"].items():
+        if "range" not in cls:
+            report["classes"][key] = {"from_base": cls["from_base"]}
+            continue
+        report["classes"][key] = {
+            "rows": cls["rows"], "groups": cls["groups"],
+            **{f"{q}_{s}": cls[q][s] for q in fitmod.QUANTITIES
+               for s in ("cv_nll", "baseline_cv_nll", "holdout_nll")},
+        }  # fmt: skip
+    return report
+
+
+def fit_with_progress(data, out: Path, cfg, **kw) -> dict[str, Any]:
+    """:func:`fit_to_file` with a rich progress bar (trials done / all trials) on stderr."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    cols = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*cols, console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task("channel fit", total=None)
+
+        def progress(desc: str, done: int, total: int) -> None:
+            bar.update(task, description=desc, completed=done, total=total)
+
+        return fit_to_file(data, out, cfg, progress=progress, **kw)
+
+
+def fit_report_lines(report: dict[str, Any]) -> list[str]:
+    """Summary lines of a fit: per class rows, set-ups and the CV / held-out NLL [nats/sample]."""
+
+    def f(v) -> str:
+        return "-" if v is None else f"{v:.3f}"
+
+    lines = [f"wrote {report['profile']}: {report['rows']} rows, {report['held_out_rows']} held out"]
+    for key, c in report["classes"].items():
+        if "from_base" in c:
+            lines.append(f"  {key:<9} no data: curves of {c['from_base']}")
+            continue
+        lines.append(
+            f"  {key:<9} {c['rows']} rows/{c['groups']} set-ups  NLL range CV {f(c['range_cv_nll'])} "
+            f"(const {f(c['range_baseline_cv_nll'])}) held-out {f(c['range_holdout_nll'])} | "
+            f"rss CV {f(c['rss_cv_nll'])} (const {f(c['rss_baseline_cv_nll'])}) "
+            f"held-out {f(c['rss_holdout_nll'])}"
+        )
+    return lines
+
+
+def _holdout_rows(table, profile) -> np.ndarray | None:
+    extras = profile.extras
+    groups = list(extras["fit"]["holdout_groups"]) if "fit" in extras else []
+    return np.isin(table.group, groups) if groups else None
+
+
+def validate_to_dir(profile_name: str, data: Sequence[str | Path], out: Path, *, seed: int = 0,
+                    bin_m: float = 1.0, split: str = "auto", holdout_of: str | None = None,
+                    range_column: str = "dist_m") -> dict[str, Any]:  # fmt: skip
+    """Compare ``profile_name`` with the measurements; write summary.json and figures to ``out``.
+
+    ``split``: ``holdout`` (only the groups the fitted profile — or ``holdout_of`` — held out),
+    ``all`` (every row), ``auto`` (holdout when the profile lists held-out groups, else all)."""
+    from ..channel import get_profile
+    from ..channel.datasets import read_all
+    from ..channel.validate import validate_profile, write_figures
+
+    if split not in ("auto", "holdout", "all"):
+        raise DataError(f"must be auto, holdout or all, got {split!r}", field="--split")
+    if bin_m <= 0:
+        raise DataError(f"must be > 0, got {bin_m}", field="--bin")
+    profile = get_profile(profile_name)
+    table = read_all(data, range_column=range_column)
+    used = "all"
+    if split != "all":
+        ref = get_profile(holdout_of) if holdout_of else profile
+        mask = _holdout_rows(table, ref)
+        if mask is None and (split == "holdout" or holdout_of):
+            raise ProfileError(
+                "lists no held-out groups (fit with --holdout > 0)", file=holdout_of or profile_name
+            )
+        if mask is not None:
+            if not mask.any():
+                raise DataError("none of the profile's held-out groups is in the data given", field="--split")
+            table, used = table.select(mask), "holdout"
+    summary = validate_profile(profile, table, seed=seed, bin_m=bin_m)
+    out.mkdir(parents=True, exist_ok=True)
+    figures = write_figures(summary, table, out)
+    summary.pop("_sim")
+    summary |= {
+        "split": used,
+        "data": [dict(p) for p in table.provenance],
+        "figures": [p.name for p in figures],
+    }
+    _atomic_json(summary, out / "summary.json")
+    return summary
+
+
+def summary_lines(summary: dict[str, Any]) -> list[str]:
+    """One line per class: KS and W₁ of the range error and of the RSS."""
+    lines = [f"{summary['profile']} vs {summary['rows']} measured rows ({summary['split']}):"]
+    for name, c in summary["classes"].items():
+        r, p = c["range_error_m"], c["rss_dbm"]
+
+        def f(v, fmt):
+            return "-" if v is None else format(v, fmt)
+
+        lines.append(
+            f"  {name:<9} range error KS {f(r['ks'], '.3f')} W1 {f(r['wasserstein'], '.3f')} m | "
+            f"RSS KS {f(p['ks'], '.3f')} W1 {f(p['wasserstein'], '.2f')} dB | "
+            f"dropped {c['dropped_fraction']:.1%}"
+        )
+    return lines
+
+
+def replica_to_dir(data: str | Path, profile_name: str, out: Path, *, seed: int = 0) -> dict[str, Any]:
+    """Kolakowski apartment replica: confusion of tracer class vs label, range errors side by side;
+    writes replica.json and replica_range_error.png to ``out``."""
+    from ..channel import get_profile
+    from ..channel.replica import replica_comparison, write_replica_figure
+
+    summary = replica_comparison(data, get_profile(profile_name), seed=seed)
+    out.mkdir(parents=True, exist_ok=True)
+    fig = write_replica_figure(summary, out)
+    summary.pop("_samples")
+    summary["figures"] = [fig.name]
+    _atomic_json(summary, out / "replica.json")
+    return summary
