@@ -246,9 +246,8 @@ def test_node_tracks_played_bag(tmp_path, ros_python):
         assert ros.stop(rec) in (0, -signal.SIGINT), ros.log("record")
         for p, name in ((uwb, "node-uwb"), (fused, "node-fused")):
             assert p.poll() is None, ros.log(name)
-            os.killpg(p.pid, signal.SIGINT)
         for p, name in ((uwb, "node-uwb"), (fused, "node-fused")):
-            assert ros.stop(p) == 0, ros.log(name)
+            assert ros.stop(p) == 0, ros.log(name)  # one SIGINT: a clean exit 0
     finally:
         ros.close()
 

@@ -273,6 +273,8 @@ def main(argv: list[str] | None = None) -> int:
     worker = threading.Thread(target=node.spin, name="kfpos-worker", daemon=True)
     worker.start()
     rospy.spin()
+    for sig in (signal.SIGINT, signal.SIGTERM):  # shutting down: a repeated Ctrl-C / kill must not
+        signal.signal(sig, signal.SIG_IGN)  # interrupt the flush and turn exit 0 into a signal death
     worker.join(timeout=2.0)
     rospy.loginfo(f"kfpos done: {node.pipeline.summary()}")
     return 0
