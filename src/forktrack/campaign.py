@@ -117,6 +117,40 @@ def _oracle_inputs(run: SimulatedRun, ranges: RangeStream, bias_correction: bool
     return ranges, evidence
 
 
+def _classifier_inputs(run: SimulatedRun, ranges: RangeStream, bias_correction: bool, cache: dict | None):
+    """Evidence of the shipped link classifier (:func:`forktrack.nlos.default_model`) from the
+    simulated device features (RSS, first-path power, raw range); ranges it calls NLOS-soft (most
+    probable class) are bias-corrected with the NLOS-soft offset curve, as the oracle does. Also
+    returns the classifier's confusion counts against the truth link classes (``cls_<true>_<pred>``)."""
+    if cache is not None and "cls" in cache:
+        proba = cache["cls"]
+    else:
+        from .nlos import ALL_FEATURES, default_model, feature_matrix
+
+        model = default_model()
+        if run.fp_dbm is None:
+            raise ForktrackError("the classifier needs first-path power; the run has none", field="config")
+        X = feature_matrix(run.ranges.rss_dbm, run.fp_dbm, run.ranges.range_m)
+        proba = model.predict_proba(X[:, [ALL_FEATURES.index(f) for f in model.features]])
+        if cache is not None:
+            cache["cls"] = proba
+    evidence = LinkEvidence.from_probabilities(proba)
+    ok = np.all(np.isfinite(proba), axis=1)
+    pred = np.where(ok, np.argmax(np.where(ok[:, None], proba, 0.0), axis=1), -1)
+    soft = pred == int(LinkClass.NLOS_SOFT)
+    if bias_correction and np.any(soft):
+        r = np.array(ranges.range_m, dtype=float)
+        corrected = invert_offset(run.profile, np.full(int(soft.sum()), int(LinkClass.NLOS_SOFT)),
+                                  run.ranges.range_m[soft])  # fmt: skip
+        r[soft] = np.where(np.isfinite(corrected), corrected, r[soft])
+        ranges = dataclasses.replace(ranges, range_m=r)
+    counts = {}
+    for a, an in enumerate(LINK_CLASS_NAMES[:3]):
+        for b, bn in enumerate(LINK_CLASS_NAMES[:3]):
+            counts[f"cls_{an}_{bn}"] = int(np.count_nonzero((ranges.link_class == a) & (pred == b)))
+    return ranges, evidence, counts
+
+
 def _screening_counts(est, link_class: np.ndarray) -> dict[str, int]:
     """Per link class: ranges the robust update saw, rejected, and caught (rejected or weight <
     DOWNWEIGHT_LEVEL). Ranges of the initial fix and unused rows are not counted."""
@@ -140,12 +174,19 @@ def evaluate_config(
     keep: bool,
     *,
     bias_correction: bool = True,
+    cache: dict | None = None,
 ) -> ConfigRun:
-    """Run one locator configuration on a run's streams and score it against truth."""
+    """Run one locator configuration on a run's streams and score it against truth.
+
+    ``+cls`` configurations get the shipped classifier's evidence (:func:`_classifier_inputs`;
+    ``cache``, one dict per run, computes it once for all configurations)."""
     sensors, strategy = parse_config(config)
     evidence = None
+    cls_counts: dict[str, int] = {}
     if strategy is not None and strategy.truth_oracle:
         ranges, evidence = _oracle_inputs(run, ranges, bias_correction)
+    elif strategy is not None and strategy.evidence_required:
+        ranges, evidence, cls_counts = _classifier_inputs(run, ranges, bias_correction, cache)
     est = run_locator(run.anchors, ranges, run.imu, run.flow, config, cfg, evidence=evidence)
     truth = run.truth
     at = est.sensor == int(ObsKind.RANGE)
@@ -160,6 +201,7 @@ def evaluate_config(
     counts = dict(est.counts)
     if strategy is not None:
         counts.update(_screening_counts(est, ranges.link_class))
+        counts.update({f"screen_{k}": v for k, v in cls_counts.items()})
     return ConfigRun(errors, heading, RunMetrics.from_errors(errors), traj, counts)
 
 
@@ -176,8 +218,10 @@ def run_one(
     run = simulate_run(loaded, run_seed_sequence(seed, loaded.name, run_index))
     ranges = correct_range_bias(run.ranges, run.profile) if bias_correction else run.ranges
     cfg = locator_config_for(loaded.scenario)
+    cache: dict = {}
     results = {
-        c: evaluate_config(run, ranges, c, cfg, keep, bias_correction=bias_correction) for c in configs
+        c: evaluate_config(run, ranges, c, cfg, keep, bias_correction=bias_correction, cache=cache)
+        for c in configs
     }
     link_counts = np.bincount(run.links.link_class.ravel(), minlength=4).astype(np.int64)
     truth_xy = np.column_stack([run.truth.x_m, run.truth.y_m]) if keep else None
@@ -220,6 +264,11 @@ class ScenarioResult:
             seen = tot.get(f"{name}_used", 0)
             for key in ("caught", "rejected"):
                 out[f"{name}_{key}_fraction"] = tot.get(f"{name}_{key}", 0) / seen if seen else None
+        cm = [[tot.get(f"cls_{a}_{b}", 0) for b in LINK_CLASS_NAMES[:3]] for a in LINK_CLASS_NAMES[:3]]
+        n_cls = sum(map(sum, cm))
+        if n_cls:  # classifier transfer: its calls on the simulated ranges vs the truth classes
+            out["classifier_accuracy"] = sum(cm[i][i] for i in range(3)) / n_cls
+            out["classifier_confusion"] = cm
         return out
 
 

@@ -345,6 +345,93 @@ def ros_node_cmd(ctx: typer.Context) -> None:
     raise typer.Exit(node_main(list(ctx.args)))
 
 
+# --- nlos: link-level NLOS classifier (issue 6, part 1) ----------------------------------------
+nlos_app = typer.Typer(
+    help="Train and evaluate the LOS / NLOS-soft / NLOS-hard link classifier (docs/nlos.md).",
+    no_args_is_help=True,
+    rich_markup_mode=None,
+)
+app.add_typer(nlos_app, name="nlos")
+NlosData = Annotated[
+    list[str], typer.Argument(help="Data sets with first-path power (kolakowski folder, table CSV).")
+]
+
+
+@nlos_app.command("train")
+def nlos_train_cmd(
+    data: NlosData,
+    out: Annotated[Path, typer.Option("--out", help="Model JSON to write.")],
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the CV folds and the models.")] = 0,
+    folds: Annotated[int, typer.Option("--folds", min=2, help="Grouped CV folds.")] = 5,
+    features: Annotated[str, typer.Option("--features", help="Feature set: full | relative.")] = "full",
+) -> None:
+    """Choose a classifier by grouped CV (folds by set-up), refit on all rows, save it as JSON."""
+    from .commands.nlos import train_to_file
+
+    rep = train_to_file(data, out, seed=seed, folds=folds, feature_set=features)
+    info, cv = rep["info"], rep["cv"]
+    for c in info["candidates"]:
+        typer.echo(f"  {c['kind']:<9} {json.dumps(c['hyper']):<58} CV log loss {c['cv_log_loss']:.4f}  "
+                   f"accuracy {c['cv_accuracy']:.3f}")  # fmt: skip
+    aucs = ", ".join(f"{k} {v:.3f}" for k, v in cv["roc_auc_ovr"].items())
+    typer.echo(f"chosen {info['chosen']['kind']} {json.dumps(info['chosen']['hyper'])}: CV accuracy "
+               f"{cv['accuracy']:.3f}, AUC (OvR) {aucs}")  # fmt: skip
+    typer.echo(f"wrote {out} ({info['rows']} rows, {info['groups']} set-ups)")
+
+
+@nlos_app.command("evaluate")
+def nlos_evaluate_cmd(
+    model: Annotated[Path, typer.Argument(help="Model JSON (from `nlos train`).")],
+    data: NlosData,
+    out: Annotated[Path, typer.Option("--out", help="Output directory (created).")],
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the CV folds.")] = 0,
+    folds: Annotated[int, typer.Option("--folds", min=2, help="Grouped CV folds.")] = 5,
+) -> None:
+    """Accuracy, confusion matrix, precision/recall, ROC AUC: summary.json and roc.png/svg."""
+    from .commands.nlos import evaluate_to_dir
+
+    s = evaluate_to_dir(model, data, out, seed=seed, folds=folds)
+    for key in ("as_trained", "cross_validated"):
+        if key in s:
+            r = s[key]
+            typer.echo(f"{key}: accuracy {r['accuracy']:.3f}, AUC macro {r['roc_auc_ovr']['macro']:.3f}, "
+                       f"confusion (rows true los/soft/hard) {r['confusion_matrix']}")  # fmt: skip
+    typer.echo(f"wrote {out}/summary.json and {', '.join(s['figures'])}")
+
+
+@nlos_app.command("fp-curve")
+def nlos_fp_curve_cmd(
+    data: NlosData,
+    out: Annotated[Path, typer.Option("--out", help="First-path curve JSON to write.")],
+    bin_m: Annotated[float, typer.Option("--bin", help="Range bin width [m].")] = 2.0,
+    min_rows: Annotated[int, typer.Option("--min-rows", min=2, help="Rows needed per bin.")] = 100,
+) -> None:
+    """Fit the simulator's per-class first-path-minus-RSS curve (mean, sigma vs range)."""
+    from .commands.nlos import fp_curve_to_file
+
+    fp_curve_to_file(data, out, bin_m=bin_m, min_rows=min_rows)
+    typer.echo(f"wrote {out}")
+
+
+@nlos_app.command("transfer")
+def nlos_transfer_cmd(
+    scenarios: Annotated[list[str], typer.Argument(help="Scenario files or built-in names.")],
+    out: Annotated[Path, typer.Option("--out", help="Summary JSON to write.")],
+    runs: Annotated[int, typer.Option("--runs", min=1, help="Replays per scenario.")] = 10,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Campaign seed.")] = 2019,
+    model: Annotated[str | None, typer.Option("--model", help="Model JSON (default: shipped).")] = None,
+) -> None:
+    """Classifier accuracy on simulated ranges against the truth link class."""
+    from .commands.nlos import _atomic_json, transfer_summary
+
+    s = transfer_summary(scenarios, runs=runs, seed=seed, model_path=model)
+    for name, r in s["scenarios"].items():
+        typer.echo(f"{name}: accuracy {r['accuracy']:.3f} on {r['rows']} ranges, "
+                   f"confusion {r['confusion_matrix']}")  # fmt: skip
+    _atomic_json(s, out)
+    typer.echo(f"wrote {out}")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the CLI and map errors to one line and an exit status."""
     try:

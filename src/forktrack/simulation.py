@@ -1,8 +1,9 @@
 """One simulated run: scenario → route replay → truth → link tracer + sensors → streams.
 
-Seed tree (docs/conventions.md): a run's ``SeedSequence`` is spawned into four children, in this
-order, for actuation noise, UWB, IMU and flow; adding a consumer at the end never changes the draws
-of the others, and the same seed gives the same streams bit for bit.
+Seed tree (docs/conventions.md): a run's ``SeedSequence`` is spawned into five children, in this
+order, for actuation noise, UWB, IMU, flow and the UWB first-path power (added last, issue 6);
+adding a consumer at the end never changes the draws of the others, and the same seed gives the
+same streams bit for bit.
 
 Tag position (world) at a cycle: p_tag = p + R(θ)ᵀ·l_tag with the body-frame lever arm l_tag, at
 height z̄ = ``vehicle.tag_height_m`` (the paper's 1.5 m pole).
@@ -21,11 +22,12 @@ from .geometry import body_to_world
 from .scenario import LoadedScenario, Scenario
 from .scene import LinkTrace, Scene, build_scene, trace_links
 from .sensors import sample_indices, simulate_flow, simulate_imu, simulate_ranges
+from .sensors.uwb import simulate_first_path
 from .streams import Anchors, FlowStream, ImuStream, RangeStream, Truth
 from .vehicle import Actuation, CommandLog, Limits, compile_route, read_command_log, simulate_truth
 
 #: order of the children spawned from a run's SeedSequence
-SEED_CHILDREN = ("actuation", "uwb", "imu", "flow")
+SEED_CHILDREN = ("actuation", "uwb", "imu", "flow", "uwb_fp")
 
 
 @dataclass(frozen=True)
@@ -41,6 +43,9 @@ class SimulatedRun:
     cycle_tag_xyz: np.ndarray  #: (N, 3) true tag positions at the cycles [m]
     links: LinkTrace  #: (N, M) tracer output at the cycles
     profile: ChannelProfile
+    #: (len(ranges),) first-path power [dBm] per range row (the NLOS classifier's feature; not a
+    #: RangeStream column because the CSV / ROS formats fix those): simulate_first_path
+    fp_dbm: np.ndarray | None = None
 
 
 def scene_of(scn: Scenario) -> Scene:
@@ -224,6 +229,12 @@ def trace_route(
     return rows, tag_xyz, links
 
 
+def _fp_curve():
+    from .nlos.fpcurve import default_fp_curve
+
+    return default_fp_curve()
+
+
 def simulate_run(
     loaded: LoadedScenario, seed: int | np.random.SeedSequence, *, profile: ChannelProfile | None = None
 ) -> SimulatedRun:
@@ -249,6 +260,9 @@ def simulate_run(
     ranges = simulate_ranges(
         truth.t_s[rows], anchors.anchor_id, links.link_class, links.path_m, profile, rng["uwb"]
     )
+    fp_dbm = simulate_first_path(
+        ranges, anchors.anchor_id, rows.shape[0], _fp_curve(), rng["uwb_fp"], profile=profile
+    )
     imu, _bias = simulate_imu(truth, scn.sensors.imu, scn.vehicle.imu_lever_arm_m, rng["imu"], step_hz=step)
     flow = simulate_flow(
         truth,
@@ -268,4 +282,5 @@ def simulate_run(
         cycle_tag_xyz=tag_xyz,
         links=links,
         profile=profile,
+        fp_dbm=fp_dbm,
     )

@@ -16,6 +16,9 @@ The profile is duck-typed (``forktrack.channel.ChannelProfile`` or a test fake):
 ``min_power_dbm: float | None`` and ``max_range_m: float``, and ``curves(link_class, d_m) ->
 (offset_m, range_sigma_m, rss_mean_dbm, rss_sigma_db)`` evaluated element-wise.
 
+First-path power (:func:`simulate_first_path`, issue 6) is drawn separately, from its own
+generator, so adding it changed none of the range / RSS draws.
+
 Reproducibility: the two standard normals (z_r, z_p) are drawn for all N×M links in one call,
 whatever the classes are, so cutting or adding a link never shifts another link's draws.
 """
@@ -102,3 +105,39 @@ def simulate_ranges(
         seq=(int(first_seq) + rows).astype(np.int64),
         link_class=lc[rows, cols],
     )
+
+
+def simulate_first_path(
+    ranges: RangeStream,
+    anchor_ids: np.ndarray,
+    n_cycles: int,
+    fp_curve,
+    rng: np.random.Generator,
+    *,
+    profile=None,
+    first_seq: int = 0,
+) -> np.ndarray:
+    """First-path power [dBm] of every range row (issue 6: the NLOS classifier's feature):
+
+        fp = min(rss + μ_c(r) + σ_c(r) · z_f, rss)      z_f ~ N(0, 1)
+
+    with the row's true class c and reported range r; ``fp_curve.sample(c, r) -> (μ, σ)`` [dB]
+    (:class:`forktrack.nlos.FirstPathCurve`). If ``profile`` has a ``fp_power_offset_db`` table,
+    its value replaces μ (the profile's own mean FP − RSS), σ still comes from ``fp_curve``.
+    The clamp keeps FP ≤ RSS. One normal is drawn for each of the N×M links, as for the ranges, so
+    the draw of a link does not depend on which other links were measured. ``rng`` must be a
+    generator of its own (the run's ``uwb_fp`` seed child): the range and RSS draws stay unchanged."""
+    anchor_ids = np.asarray(anchor_ids, dtype=np.int64)
+    z = rng.standard_normal((int(n_cycles), anchor_ids.shape[0]))
+    if len(ranges) == 0:
+        return np.zeros(0)
+    order = np.argsort(anchor_ids, kind="stable")
+    cols = order[np.searchsorted(anchor_ids[order], ranges.anchor_id)]
+    rows = np.asarray(ranges.seq, np.int64) - int(first_seq)
+    lc = np.asarray(ranges.link_class, np.int64)
+    lc_eval = np.where((lc >= 0) & (lc <= 2), lc, int(LinkClass.LOS))
+    mu, sd = fp_curve.sample(lc_eval, ranges.range_m)
+    if profile is not None and getattr(profile, "fp_power_offset_db", None) is not None:
+        mu = np.asarray(profile.lookup("fp_power_offset_db", lc_eval, ranges.range_m), float)
+    rss = np.asarray(ranges.rss_dbm, float)
+    return np.minimum(rss + mu + np.maximum(sd, 0.0) * z[rows, cols], rss)
