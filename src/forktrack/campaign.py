@@ -108,13 +108,21 @@ def _oracle_inputs(run: SimulatedRun, ranges: RangeStream, bias_correction: bool
     """Truth classes as classifier evidence (oracle); NLOS-soft ranges bias-corrected as NLOS-soft."""
     evidence = LinkEvidence.from_classes(ranges.link_class)
     soft = ranges.link_class == int(LinkClass.NLOS_SOFT)
-    if bias_correction and np.any(soft):
-        r = np.array(ranges.range_m, dtype=float)
-        corrected = invert_offset(run.profile, np.full(int(soft.sum()), int(LinkClass.NLOS_SOFT)),
-                                  run.ranges.range_m[soft])  # fmt: skip
-        r[soft] = np.where(np.isfinite(corrected), corrected, r[soft])
-        ranges = dataclasses.replace(ranges, range_m=r)
-    return ranges, evidence
+    return _soft_bias_corrected(run, ranges, soft, bias_correction), evidence
+
+
+def _soft_bias_corrected(
+    run: SimulatedRun, ranges: RangeStream, soft: np.ndarray, enabled: bool
+) -> RangeStream:
+    """Ranges whose rows ``soft`` are re-corrected on the profile's NLOS-soft offset curve (from the
+    raw simulated range) instead of the LOS one; unchanged where the inversion has no solution."""
+    if not enabled or not np.any(soft):
+        return ranges
+    r = np.array(ranges.range_m, dtype=float)
+    nlos_soft = np.full(int(soft.sum()), int(LinkClass.NLOS_SOFT))
+    corrected = invert_offset(run.profile, nlos_soft, run.ranges.range_m[soft])
+    r[soft] = np.where(np.isfinite(corrected), corrected, r[soft])
+    return dataclasses.replace(ranges, range_m=r)
 
 
 def _classifier_inputs(run: SimulatedRun, ranges: RangeStream, bias_correction: bool, cache: dict | None):
@@ -138,12 +146,7 @@ def _classifier_inputs(run: SimulatedRun, ranges: RangeStream, bias_correction: 
     ok = np.all(np.isfinite(proba), axis=1)
     pred = np.where(ok, np.argmax(np.where(ok[:, None], proba, 0.0), axis=1), -1)
     soft = pred == int(LinkClass.NLOS_SOFT)
-    if bias_correction and np.any(soft):
-        r = np.array(ranges.range_m, dtype=float)
-        corrected = invert_offset(run.profile, np.full(int(soft.sum()), int(LinkClass.NLOS_SOFT)),
-                                  run.ranges.range_m[soft])  # fmt: skip
-        r[soft] = np.where(np.isfinite(corrected), corrected, r[soft])
-        ranges = dataclasses.replace(ranges, range_m=r)
+    ranges = _soft_bias_corrected(run, ranges, soft, bias_correction)
     counts = {}
     for a, an in enumerate(LINK_CLASS_NAMES[:3]):
         for b, bn in enumerate(LINK_CLASS_NAMES[:3]):
