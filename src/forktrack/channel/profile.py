@@ -17,7 +17,6 @@ looked up with :func:`forktrack.channel.get_profile`.
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +26,7 @@ import numpy as np
 import yaml
 
 from ..errors import ProfileError
+from ..io.atomic import atomic_write_text
 from ..streams import LINK_CLASS_NAMES, LinkClass
 
 FORMAT_TAG = "forktrack-channel-profile"
@@ -308,14 +308,7 @@ def save_profile(profile: ChannelProfile, path: str | os.PathLike) -> None:
     path = Path(path)
     doc = _thaw(profile_to_dict(profile), flow=True)
     text = yaml.dump(doc, Dumper=_Dumper, sort_keys=False, allow_unicode=True, width=100)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(f"# forktrack channel profile (docs/channel.md)\n{text}")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_text(path, f"# forktrack channel profile (docs/channel.md)\n{text}")
 
 
 def load_profile(path: str | os.PathLike) -> ChannelProfile:

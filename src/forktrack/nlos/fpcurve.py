@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import DataError
+from ..io.atomic import atomic_write_text
 from .model import CLASSES
 
 FORMAT_TAG = "forktrack-fp-curve"
@@ -156,11 +157,7 @@ def fit_fp_curve(
 
 
 def save_fp_curve(curve: FirstPathCurve, path: str | os.PathLike) -> None:
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(f".{p.name}.tmp")
-    tmp.write_text(json.dumps(curve.to_dict(), indent=1, allow_nan=False) + "\n", encoding="utf-8")
-    os.replace(tmp, p)
+    atomic_write_text(path, json.dumps(curve.to_dict(), indent=1, allow_nan=False) + "\n")
 
 
 def load_fp_curve(path: str | os.PathLike) -> FirstPathCurve:

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import DataError
+from ..io.atomic import atomic_write_text
 from .features import FEATURE_SETS, finite_rows, table_features
 
 FORMAT_TAG = "forktrack-nlos-model"
@@ -184,11 +185,7 @@ def _tree_predict(t: dict[str, Any], X: np.ndarray) -> np.ndarray:
 
 def save_model(model: NlosModel, path: str | os.PathLike) -> None:
     """Write the model JSON atomically."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(f".{p.name}.tmp")
-    tmp.write_text(json.dumps(model.to_dict(), indent=1, allow_nan=False) + "\n", encoding="utf-8")
-    os.replace(tmp, p)
+    atomic_write_text(path, json.dumps(model.to_dict(), indent=1, allow_nan=False) + "\n")
 
 
 def load_model(path: str | os.PathLike) -> NlosModel:

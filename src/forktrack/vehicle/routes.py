@@ -17,9 +17,7 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,6 +25,7 @@ import numpy as np
 
 from forktrack.errors import RouteError
 from forktrack.geometry import wrap_angles
+from forktrack.io.atomic import atomic_write_text
 from forktrack.streams import Truth
 from forktrack.vehicle.kinematics import TIME_EPS_S, CommandLog, Limits, Stepper
 
@@ -385,12 +384,4 @@ def write_command_log(log: CommandLog, path: str | Path) -> None:
         f"{t!r},{v!r},{w!r}"
         for t, v, w in zip(log.t_s.tolist(), log.v_mps.tolist(), log.omega_radps.tolist(), strict=True)
     ]
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write("\n".join(lines) + "\n")
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write_text(p, "\n".join(lines) + "\n")
