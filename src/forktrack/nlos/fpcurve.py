@@ -17,6 +17,7 @@ File format: JSON, ``format: forktrack-fp-curve``, ``version: 1``, ``centres_m``
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from dataclasses import dataclass, field
@@ -27,7 +28,7 @@ import numpy as np
 
 from ..errors import DataError
 from ..io.atomic import atomic_write_text
-from .model import CLASSES
+from .model import CLASSES, shipped_json
 
 FORMAT_TAG = "forktrack-fp-curve"
 FORMAT_VERSION = 1
@@ -169,15 +170,8 @@ def load_fp_curve(path: str | os.PathLike) -> FirstPathCurve:
     return FirstPathCurve.from_dict(doc, file=str(p))
 
 
-_DEFAULT: FirstPathCurve | None = None
-
-
+@functools.cache
 def default_fp_curve() -> FirstPathCurve:
     """The shipped Kolakowski first-path curve (module docstring)."""
-    global _DEFAULT
-    if _DEFAULT is None:
-        from importlib.resources import files
-
-        res = files("forktrack") / "data" / "nlos" / DEFAULT_FP_CURVE_FILE
-        _DEFAULT = FirstPathCurve.from_dict(json.loads(res.read_text(encoding="utf-8")), file=str(res))
-    return _DEFAULT
+    doc, where = shipped_json(DEFAULT_FP_CURVE_FILE)
+    return FirstPathCurve.from_dict(doc, file=where)

@@ -24,9 +24,11 @@ seed, CV scores) is stored with it.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -202,18 +204,17 @@ def load_model(path: str | os.PathLike) -> NlosModel:
 DEFAULT_MODEL_FILE = "kolakowski-2018-apartment-nlos-model.json"
 
 
+def shipped_json(filename: str) -> tuple[Any, str]:
+    """A JSON document shipped in ``forktrack/data/nlos/`` and its resource path (for messages)."""
+    res = resources.files("forktrack") / "data" / "nlos" / filename
+    return json.loads(res.read_text(encoding="utf-8")), str(res)
+
+
+@functools.cache
 def default_model() -> NlosModel:
     """The shipped model (trained on the whole Kolakowski apartment set, seed 0; data/nlos/README.md)."""
-    global _DEFAULT
-    if _DEFAULT is None:
-        from importlib.resources import files
-
-        res = files("forktrack") / "data" / "nlos" / DEFAULT_MODEL_FILE
-        _DEFAULT = NlosModel.from_dict(json.loads(res.read_text(encoding="utf-8")), file=str(res))
-    return _DEFAULT
-
-
-_DEFAULT: NlosModel | None = None
+    doc, where = shipped_json(DEFAULT_MODEL_FILE)
+    return NlosModel.from_dict(doc, file=where)
 
 
 # ---------------------------------------------------------------- training
