@@ -172,6 +172,20 @@ class FlowStream(Stream):
 
 
 @dataclass(frozen=True)
+class OdomStream(Stream):
+    """Wheel odometry / truck CAN-bus speed: signed forward speed along the truck's heading
+    ``speed_mps`` [m/s] (negative when reversing) and yaw rate ``yaw_rate_radps`` [rad/s],
+    counter-clockwise positive. Either column may be NaN for a truck that gives only the other
+    (e.g. speed only): the locator then uses the available component alone."""
+
+    FORMATS: ClassVar[dict[str, str]] = {"t_s": "%.6f", "speed_mps": "%.6f", "yaw_rate_radps": "%.6f"}
+
+    t_s: np.ndarray
+    speed_mps: np.ndarray
+    yaw_rate_radps: np.ndarray
+
+
+@dataclass(frozen=True)
 class Anchors:
     """Anchor ids and world positions [m]."""
 
