@@ -432,6 +432,34 @@ def nlos_transfer_cmd(
     typer.echo(f"wrote {out}")
 
 
+@app.command("replay")
+def replay_cmd(
+    source: Annotated[Path, typer.Argument(help="A run directory, a campaign directory or a locate output.")],
+    out: Annotated[Path, typer.Option("--out", help="The HTML file to write.")] = Path("replay.html"),
+    configs: Annotated[
+        str | None, typer.Option("--configs", help="Comma-separated configurations (default: the input's).")
+    ] = None,
+    run: Annotated[int | None, typer.Option("--run", help="Campaign replay index (default 0).")] = None,
+    scenario: Annotated[
+        str | None, typer.Option("--scenario", help="Campaign scenario, or the building to draw.")
+    ] = None,
+    anchors: Annotated[Path | None, typer.Option("--anchors", help="Anchors CSV (locate output).")] = None,
+    ranges: Annotated[Path | None, typer.Option("--ranges", help="Range log CSV (locate output).")] = None,
+    frame_hz: Annotated[float, typer.Option("--frame-hz", help="Frames per second of data.")] = 25.0,
+) -> None:
+    """Write a self-contained HTML replay (floor plan, truth, estimates, link states, error plot)."""
+    from .commands.replay import ReplayRequest, replay_to_html
+
+    req = ReplayRequest(
+        configs=_configs(configs) if configs is not None else None, run=run, scenario=scenario,
+        anchors=anchors, ranges=ranges, frame_hz=frame_hz,
+    )  # fmt: skip
+    info = replay_to_html(source, out, req)
+    for note in info["notes"]:
+        typer.echo(f"note: {note}")
+    typer.echo(f"wrote {out} ({info['bytes'] / 1e6:.2f} MB; {', '.join(info['configs'])})")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the CLI and map errors to one line and an exit status."""
     try:
