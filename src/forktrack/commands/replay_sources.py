@@ -172,7 +172,7 @@ def from_run_dir(path: Path, configs: list[str] | None, scenario: str | None) ->
     )
     return ReplaySource(
         title=f"{meta.get('scenario', path.name)}: run {path.name} (seed {meta.get('seed', '?')})",
-        subtitle=f"run directory {path}; ranges {'bias-corrected' if meta.get('profile') else 'raw'} "
+        subtitle=f"run directory {path.name}; ranges {'bias-corrected' if meta.get('profile') else 'raw'} "
         f"for the locator, drawn as measured",
         floor=floor, anchors=inputs.anchors, tag_z_m=float(meta.get("tag_z_m", 1.5)), estimates=tracks,
         truth=truth, cycles=cycles_from_ranges(inputs.ranges, inputs.anchors), zones=zones, notes=notes,
@@ -222,7 +222,7 @@ def from_campaign(path: Path, configs: list[str] | None, run: int, scenario: str
     tz = loaded.scenario.vehicle.tag_height_m
     return ReplaySource(
         title=f"{name}: campaign run {run} of {runs} (seed {summary['seed']})",
-        subtitle=f"campaign {path}; replay simulated again from the campaign's seed tree",
+        subtitle=f"campaign {path.name}; replay simulated again from the campaign's seed tree",
         floor=floorplan_of(loaded.scenario), anchors=sim.anchors, tag_z_m=float(tz), estimates=tracks,
         truth=Track("truth", sim.truth.t_s, sim.truth.x_m, sim.truth.y_m), cycles=cycles,
         zones=zones_of(loaded),
@@ -262,7 +262,7 @@ def from_locate_dir(
     tag_z = (result.get("locator") or {}).get("tag_z_m", 1.5)
     tag_z = float(tag_z) if isinstance(tag_z, int | float) and math.isfinite(tag_z) else 1.5
     return ReplaySource(
-        title=f"locate output {path.name}: {config}", subtitle=f"{path}; no truth: the plot shows the "
+        title=f"locate output {path.name}: {config}", subtitle=f"{path.name}: no truth: the plot shows the "
         "estimate's position sigma sqrt(Pxx + Pyy)", floor=floor, anchors=a, tag_z_m=tag_z,
         estimates=[track_of(config, est)], cycles=cycles, zones=zones, notes=notes,
     )  # fmt: skip

@@ -12,7 +12,7 @@
   const MAP_W = 640, MAP_MAX_H = 560, MARGIN = 24, PLOT_H = 170;
   const t1 = D.t0 + (D.frames - 1) / D.hz;
   const hasTruth = D.truth !== null;
-  const state = { t: D.t0, playing: false, speed: 1, wall: null, dirty: true };
+  const state = { t: D.t0, playing: false, speed: 1, wall: null, rendered: 0 };
   const show = { truth: hasTruth, ranges: D.cycles !== null };
   D.configs.forEach((c) => { show[c.name] = true; });
 
@@ -217,7 +217,7 @@
     pctx.drawImage(plotLayer, 0, 0, MAP_W, PLOT_H);
     pctx.strokeStyle = "#d62728"; pctx.lineWidth = 1;
     pctx.beginPath(); pctx.moveTo(tx(t), plotBox.t); pctx.lineTo(tx(t), plotBox.b); pctx.stroke();
-    state.dirty = false;
+    state.rendered += 1;
   }
 
   // ---- panel ----------------------------------------------------------------------------------
@@ -300,7 +300,7 @@
   // for scripted checks (the tests): the world -> CSS-pixel transform of the map canvas and control
   window.forktrackReplay = {
     transform: T, t0: D.t0, t1: t1, setTime: setTime, setVisible: setVisible, setPlaying: setPlaying,
-    time: () => state.t, worldToPixel: (x, y) => [px(x), py(y)], benchmark: benchmark,
+    time: () => state.t, rendered: () => state.rendered, worldToPixel: (x, y) => [px(x), py(y)], benchmark: benchmark,
     linkClasses: (t) => D.anchors.map((a, j) => linkOf(j, cycleAt(t))), ready: true,
   };
 })();
