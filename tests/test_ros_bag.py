@@ -27,6 +27,7 @@ TOPICS = {
     "/gtec/gazebo/px4flow": "mavros_msgs/msg/OpticalFlowRad",
     "/gtec/gazebo/pos": "geometry_msgs/msg/PoseWithCovarianceStamped",
     "/forktrack/meta": "std_msgs/msg/String",
+    "/gtec/gazebo/building": "visualization_msgs/msg/MarkerArray",  # tests/test_ros_building.py
 }
 
 

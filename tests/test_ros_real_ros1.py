@@ -108,6 +108,7 @@ def test_real_rosbag_reads_forktrack_bag(tmp_path):
         "/gtec/gazebo/px4flow": ["mavros_msgs/OpticalFlowRad", len(run.flow)],
         "/gtec/gazebo/pos": ["geometry_msgs/PoseWithCovarianceStamped", len(run.truth)],
         "/forktrack/meta": ["std_msgs/String", 1],
+        "/gtec/gazebo/building": ["visualization_msgs/MarkerArray", 1],
     }
     assert got["md5"]["gtec_msgs/Ranging"] == rm.md5sum(rm.RANGING) == "d30ca10e8481651a0f8849efb5e0d638"
     assert got["md5"]["mavros_msgs/OpticalFlowRad"] == "65d93e03c6188c7ee30415b2a39ad40d"

@@ -158,9 +158,11 @@ def locate(
     atomic_write_text(out / "estimate.csv", estimate_csv_text(est))
     atomic_write_text(out / "locate.json", json.dumps(result, indent=2, default=_json_default) + "\n")
     if bag_out is not None:
+        from ..io.ros_building import building_cubes_of_meta
         from ..io.rosbag_write import content_of_inputs, write_bag
 
-        write_bag(bag_out, content_of_inputs(inputs, est))
+        content = content_of_inputs(inputs, est)
+        write_bag(bag_out, dataclasses.replace(content, building=building_cubes_of_meta(inputs.meta)))
         result["bag_out"] = str(bag_out)
     return result
 

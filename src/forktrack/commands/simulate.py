@@ -67,13 +67,15 @@ def write_scene_picture(loaded: LoadedScenario, run: SimulatedRun, path: Path) -
 
 
 def bag_content(loaded: LoadedScenario, run: SimulatedRun, seed: int):
-    """The run as ROS messages: every stream, the per-cycle anchor link states, truth and meta."""
+    """The run as ROS messages: every stream, the per-cycle anchor link states, truth, meta and the
+    building (walls, racks, floor zones as latched cube markers)."""
+    from ..io.ros_building import building_cubes
     from ..io.rosbag_write import BagContent, truth_track
 
     return BagContent(
         anchors=run.anchors, tag_id=loaded.scenario.sensors.uwb.tag_id, ranges=run.ranges, imu=run.imu,
         flow=run.flow, truth=truth_track(run.truth), link_t_s=run.cycle_t_s, link_class=run.links.link_class,
-        meta=run_meta(loaded, run, seed),
+        meta=run_meta(loaded, run, seed), building=building_cubes(loaded.scenario),
     )  # fmt: skip
 
 

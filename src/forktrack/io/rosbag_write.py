@@ -18,6 +18,8 @@ message's record time, and its header stamp where the type has a header, is the 
   lever arms, channel profile), so ``forktrack locate run.bag`` needs no geometry options.
 * PoseWithCovarianceStamped (frame ``world``): truth on ``/gtec/gazebo/pos`` (vehicle centre, z = 0,
   yaw), estimates on ``/gtec/kfpos`` (covariance xx, xy, yy [m²] set; z and rotations 1e6 = unknown).
+* MarkerArray on ``/gtec/gazebo/building`` (one message at t = 0, latched): walls, racks and flow
+  floor zones as CUBEs (:mod:`forktrack.io.ros_building`).
 
 The bag is written to a temporary sibling and renamed into place: a failure leaves nothing behind.
 """
@@ -73,6 +75,8 @@ class BagContent:
     link_t_s: np.ndarray | None = None
     link_class: np.ndarray | None = None
     meta: dict | None = None  #: run metadata, written as JSON on ``/forktrack/meta`` (std_msgs/String)
+    #: the building's :class:`~forktrack.io.ros_building.Cube` markers, latched at t = 0
+    building: tuple | list | None = None
 
 
 def bag_version(path: str | Path, fmt: str | None = None) -> int:
@@ -244,9 +248,14 @@ def encode_all(c: BagContent, ros: int, topics: dict[str, str] | None = None) ->
         text = json.dumps(c.meta, sort_keys=True, default=str)
         raw = (ts.serialize_ros1 if ros == 1 else ts.serialize_cdr)(ts.types[rm.STRING](text), rm.STRING)
         parts.append(("meta", np.zeros(1, np.int64), [raw]))
-    return [
+    out = [
         (topic_name(k, c.tag_id, topics), rm.TOPIC_TYPES[k], ns, msgs) for k, ns, msgs in parts if len(msgs)
     ]
+    if c.building:
+        from .ros_building import BUILDING_TOPIC, encode_building
+
+        out.append((BUILDING_TOPIC, rm.MARKERS, *encode_building(list(c.building), ros)))
+    return out
 
 
 def write_bag(
@@ -286,7 +295,10 @@ def _write(writer, parts: list[tuple], ros: int) -> None:
     ts = rm.typestore(ros)
     writer.open()
     try:
-        conns = [writer.add_connection(topic, msgtype, typestore=ts) for topic, msgtype, _, _ in parts]
+        conns = [
+            writer.add_connection(topic, msgtype, typestore=ts, **_connection_options(topic, ros))
+            for topic, msgtype, _, _ in parts
+        ]
         if not parts:
             return
         ns = np.concatenate([p[2] for p in parts])
@@ -297,6 +309,13 @@ def _write(writer, parts: list[tuple], ros: int) -> None:
             writer.write(conns[i], int(ns[k]), parts[i][3][int(index[k])])
     finally:
         writer.close()
+
+
+def _connection_options(topic: str, ros: int) -> dict:
+    """Latched (ROS 1) / transient-local (ROS 2) for the building topic, defaults otherwise."""
+    from .ros_building import BUILDING_TOPIC, latched_connection_options
+
+    return latched_connection_options(ros) if topic == BUILDING_TOPIC else {}
 
 
 def content_of_inputs(inputs, estimate=None) -> BagContent:
