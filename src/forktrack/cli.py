@@ -149,6 +149,10 @@ def locate_cmd(
     bag_out: Annotated[
         Path | None, typer.Option("--bag-out", help="Write inputs + /gtec/kfpos estimates to .bag/.mcap.")
     ] = None,
+    init_window: Annotated[
+        float | None,
+        typer.Option("--init-window", min=0.0, help="Initialisation window [s] (default: from range rate)."),
+    ] = None,
 ) -> None:
     """Run the IEKF locator on a simulated run, a ROS bag / MCAP, or CSV logs; write estimate.csv."""
     from .commands.locate import Geometry, LogPaths, is_bag, load_inputs, locate
@@ -182,6 +186,7 @@ def locate_cmd(
         profile=profile,
         bias_correction=not no_bias_correction,
         bag_out=bag_out,
+        init_window_s=init_window,
     )
     summary = inputs.report.summary()
     if summary != "nothing read":

@@ -130,6 +130,7 @@ def locate(
     profile: str | None,
     bias_correction: bool,
     bag_out: Path | None = None,
+    init_window_s: float | None = None,
 ) -> dict:
     """Run the locator on ``inputs`` and write estimate.csv and locate.json to ``out`` (and, with
     ``bag_out``, the inputs plus ``/gtec/kfpos`` estimates to a bag)."""
@@ -141,15 +142,21 @@ def locate(
     cfg = _locator_config(inputs, geometry)
     prof = _profile_for(inputs, profile, bias_correction)
     ranges = correct_range_bias(inputs.ranges, prof) if prof is not None else inputs.ranges
-    est = run_locator(inputs.anchors, ranges, inputs.imu, inputs.flow, config, cfg)
+    est = run_locator(
+        inputs.anchors, ranges, inputs.imu, inputs.flow, config, cfg, init_window_s=init_window_s
+    )
     if len(est) == 0:
-        raise DataError("the locator never initialised: no UWB cycle with 3 or more usable ranges")
+        raise DataError(
+            "the locator never initialised: no window of usable ranges ever covered 3 anchors "
+            "(window: --init-window, default from the per-anchor range rate)"
+        )
     result = {
         "config": config,
         "range_bias_correction": prof.name if prof is not None else None,
         "locator": {k: v for k, v in dataclasses.asdict(cfg).items()},
         "updates": len(est),
         "counts": est.counts,
+        "init": est.init.as_dict() if est.init is not None else None,
         "skipped": inputs.report.skipped,
         "notes": inputs.report.notes,
         "metrics": metrics_of(est, inputs, config),

@@ -10,12 +10,12 @@
 """
 
 from forktrack.estimation.iekf import UpdateResult, iekf_update
+from forktrack.estimation.initialise import InitInfo, multilaterate
 from forktrack.estimation.locator import (
     SENSOR_CONFIGS,
     Estimate,
     LocatorConfig,
     config_names,
-    multilaterate,
     parse_config,
     run_locator,
 )
@@ -34,6 +34,7 @@ __all__ = [
     "ROBUST_STRATEGIES",
     "SENSOR_CONFIGS",
     "Estimate",
+    "InitInfo",
     "LinkEvidence",
     "LocatorConfig",
     "ObsKind",

@@ -9,10 +9,12 @@ code):
 2. each sensor's rows are grouped into batches — a UWB cycle (rows sharing ``seq``) is one batch,
    stamped with its last row; every IMU and flow row is its own batch — and the batches are merged
    in time order with :func:`forktrack.streams.merge_batches`;
-3. initialisation from the first UWB cycle with ≥ 3 ranges: 2-D multilateration (Gauss-Newton
-   from the anchors' centroid, known tag height) with covariance (JᵀR⁻¹J)⁻¹; velocity and
-   acceleration 0 with large σ; θ = 0 with σ = π, or the last IMU yaw at or before that cycle if
-   the configuration uses the IMU. Nothing is output before; the initial fix is the first row;
+3. initialisation from the first window of batches covering ≥ 3 anchors
+   (:mod:`forktrack.estimation.initialise`: a simultaneous cycle alone, else the latest range per
+   anchor over a window from the data's per-anchor rate): 2-D multilateration with covariance
+   (JᵀR⁻¹J)⁻¹; velocity and acceleration 0 with large σ; θ = 0 with σ = π, or the last IMU yaw at
+   or before the start if the configuration uses the IMU. Nothing is output before; the initial
+   fix is the first row, at the window's last stamp;
 4. one numba-compiled loop (:func:`_run_events`) walks the events: predict to the batch stamp
    (no prediction for equal stamps), then :func:`~forktrack.estimation.iekf.iekf_kernel` with that
    sensor's rows only. Every processed batch gives one output row.
@@ -34,7 +36,8 @@ from numba import njit
 
 from forktrack.errors import DataError, ForktrackError
 from forktrack.estimation.iekf import iekf_kernel, make_work
-from forktrack.estimation.motion import N_STATE, StateIndex, predict_inplace
+from forktrack.estimation.initialise import InitInfo, InitWindow, initial_state, window_from_rate
+from forktrack.estimation.motion import N_STATE, predict_inplace
 from forktrack.estimation.observations import ObsKind, flow_from_px4
 from forktrack.estimation.robust import (
     _IRLS_CODES,
@@ -143,6 +146,7 @@ class Estimate:
     range_weight: np.ndarray | None = None
     rejected: np.ndarray | None = None  #: per output row: ranges rejected by the update
     downweighted: np.ndarray | None = None  #: per output row: ranges with weight < DOWNWEIGHT_LEVEL
+    init: InitInfo | None = None  #: the window the initial fix was solved over
 
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
@@ -158,6 +162,7 @@ def run_locator(
     *,
     range_sigma_m: np.ndarray | None = None,
     evidence: LinkEvidence | None = None,
+    init_window_s: float | None = None,
 ) -> Estimate:
     """Run the IEKF locator with the sensors (and robust strategy) of ``config_name``.
 
@@ -166,6 +171,8 @@ def run_locator(
     ``evidence`` gives per-range-row NLOS probabilities from a classifier (rows as ``ranges``);
     strategies with the classifier block use it (``cls``/``oracle`` require it, ``nlos`` uses it
     when given). Ranges the classifier calls NLOS-soft should already be bias-corrected as such.
+    ``init_window_s`` [s] overrides the initialisation window taken from the data's per-anchor
+    rate (:mod:`forktrack.estimation.initialise`).
     """
     cfg = cfg or LocatorConfig()
     sensors, strategy = _sensors(config_name, imu, flow)
@@ -177,11 +184,11 @@ def run_locator(
     uwb, kept = _prepare_ranges(anchors, ranges, range_sigma_m, cfg, counts)
     imu_t, imu_y = _prepare_imu(imu if "imu" in sensors else None, counts)
     flow_t, flow_y, flow_dt = _prepare_flow(flow if "flow" in sensors else None, cfg, counts)
-    init = _initialise(anchors.positions(), uwb, imu_t, imu_y, cfg, counts)
+    init = _initialise(anchors.positions(), uwb, imu_t, imu_y, cfg, counts, init_window_s)
     if init is None:
         return _empty_estimate(counts, len(ranges))
-    b0, x0, P0, t0 = init
-    batch_t, bounds, rows, rng, var = uwb
+    b0, x0, P0, t0, fix = init
+    batch_t, bounds, rows, rng, var, _ = uwb
     imu_keep = np.flatnonzero(imu_t > t0)
     flow_keep = np.flatnonzero(flow_t >= t0)
     counts["imu_before_init"] = int(imu_t.shape[0] - imu_keep.shape[0])
@@ -228,10 +235,11 @@ def run_locator(
             rej, down, status, weight,
         )  # fmt: skip
     # ranges of the cycles up to the initial fix: not used, or used by the fix
-    status[: bounds[b0]] = int(RangeStatus.NOT_USED)
-    status[bounds[b0] : bounds[b0 + 1]] = int(RangeStatus.INIT)
-    weight[: bounds[b0]] = np.nan
-    est = _make_estimate(out, counts)
+    status[: bounds[b0 + 1]] = int(RangeStatus.NOT_USED)
+    status[fix.rows_used] = int(RangeStatus.INIT)
+    weight[: bounds[b0 + 1]] = np.nan
+    weight[fix.rows_used] = 1.0
+    est = dataclasses.replace(_make_estimate(out, counts), init=fix.info)
     return _with_diagnostics(est, len(ranges), kept, status, weight, rej, down, strategy)
 
 
@@ -318,7 +326,29 @@ def _prepare_ranges(anchors, ranges, range_sigma_m, cfg, counts):
     counts["uwb_cycles_empty"] = counts["uwb_cycles"] - int(bounds.shape[0] - 1)
     batch_t = np.ascontiguousarray(ranges.t_s[keep][bounds[1:] - 1], dtype=float)
     return (batch_t, bounds, np.ascontiguousarray(rows[keep]), np.ascontiguousarray(r[keep]),
-            np.ascontiguousarray(sigma[keep] ** 2)), np.flatnonzero(keep)  # fmt: skip
+            np.ascontiguousarray(sigma[keep] ** 2), ranges.t_s[keep]), np.flatnonzero(keep)  # fmt: skip
+
+
+def _initialise(anchors_xyz, uwb, imu_t, imu_y, cfg: LocatorConfig, counts, init_window_s):
+    """(batch index, x0, P0, t0, fix) from the first window of batches covering ≥ 3 anchors
+    (:class:`~forktrack.estimation.initialise.InitWindow`), or None."""
+    batch_t, bounds, rows, rng, var, row_t = uwb
+    w = window_from_rate(row_t, rows) if init_window_s is None else float(init_window_s)
+    iw = InitWindow(anchors_xyz, cfg.tag_z_m, w)
+    for b in range(bounds.shape[0] - 1):
+        s, e = bounds[b], bounds[b + 1]
+        fix = iw.add(float(batch_t[b]), rows[s:e], rng[s:e], var[s:e], np.arange(s, e))
+        if fix is None:
+            continue
+        t0 = float(batch_t[b])
+        prior_imu = np.flatnonzero(imu_t <= t0)
+        x0, P0 = initial_state(fix, cfg, imu_y[prior_imu[-1], 2] if prior_imu.shape[0] else np.nan)
+        counts["init_rejected"] = iw.rejected
+        counts["uwb_cycles_before_init"] = int(b)
+        return int(b), x0, P0, t0, fix
+    counts["init_rejected"] = iw.rejected
+    counts["uwb_cycles_before_init"] = int(bounds.shape[0] - 1)
+    return None
 
 
 def _prepare_imu(imu: ImuStream | None, counts) -> tuple[np.ndarray, np.ndarray]:
@@ -348,58 +378,6 @@ def _prepare_flow(flow: FlowStream | None, cfg: LocatorConfig, counts):
     ok = quality_ok & valid
     return (np.ascontiguousarray(flow.t_s[ok], dtype=float), np.ascontiguousarray(y[ok]),
             np.ascontiguousarray(flow.integration_time_s[ok], dtype=float))  # fmt: skip
-
-
-def multilaterate(
-    anchors_xyz: np.ndarray, range_m: np.ndarray, sigma_m: np.ndarray, tag_z_m: float, max_iter: int = 50
-) -> tuple[np.ndarray, np.ndarray] | None:
-    """2-D position [m] and its covariance (JᵀR⁻¹J)⁻¹ from ≥ 3 ranges at known tag height, by
-    Gauss-Newton from the anchors' centroid; None if the geometry is degenerate."""
-    p = anchors_xyz[:, :2].mean(axis=0)
-    w = 1.0 / np.asarray(sigma_m, float) ** 2
-    for _ in range(max_iter):
-        d = np.column_stack([p - anchors_xyz[:, :2], tag_z_m - anchors_xyz[:, 2]])
-        rho = np.maximum(np.linalg.norm(d, axis=1), 1e-9)
-        J = d[:, :2] / rho[:, None]
-        N = J.T @ (J * w[:, None])
-        if np.linalg.cond(N) > 1e10:
-            return None
-        step = np.linalg.solve(N, J.T @ (w * (range_m - rho)))
-        p = p + step
-        if np.linalg.norm(step) < 1e-10:
-            break
-    d = np.column_stack([p - anchors_xyz[:, :2], tag_z_m - anchors_xyz[:, 2]])
-    J = d[:, :2] / np.maximum(np.linalg.norm(d, axis=1), 1e-9)[:, None]
-    N = J.T @ (J * w[:, None])
-    if np.linalg.cond(N) > 1e10:
-        return None
-    return p, np.linalg.solve(N, np.eye(2))
-
-
-def _initialise(anchors_xyz, uwb, imu_t, imu_y, cfg: LocatorConfig, counts):
-    """(batch index, x0, P0, t0) from the first usable UWB cycle with ≥ 3 ranges, or None."""
-    batch_t, bounds, rows, rng, var = uwb
-    counts["init_rejected"] = 0
-    for b in np.flatnonzero(np.diff(bounds) >= 3):
-        s = slice(bounds[b], bounds[b + 1])
-        fix = multilaterate(anchors_xyz[rows[s]], rng[s], np.sqrt(var[s]), cfg.tag_z_m)
-        if fix is None:
-            counts["init_rejected"] += 1
-            continue
-        t0 = float(batch_t[b])
-        x0 = np.zeros(N_STATE)
-        x0[:2] = fix[0]
-        P0 = np.diag([0, 0] + [cfg.init_velocity_sigma_mps**2] * 2 + [cfg.init_accel_sigma_mps2**2] * 2
-                     + [np.pi**2, cfg.init_yaw_rate_sigma_radps**2]).astype(float)  # fmt: skip
-        P0[:2, :2] = fix[1]
-        prior_imu = np.flatnonzero(imu_t <= t0)
-        if prior_imu.shape[0]:
-            x0[StateIndex.THETA] = imu_y[prior_imu[-1], 2]
-            P0[StateIndex.THETA, StateIndex.THETA] = cfg.imu_yaw_sigma_rad**2
-        counts["uwb_cycles_before_init"] = int(b)
-        return int(b), x0, P0, t0
-    counts["uwb_cycles_before_init"] = int(bounds.shape[0] - 1)
-    return None
 
 
 def _alloc_out(n: int):

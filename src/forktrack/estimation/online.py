@@ -15,10 +15,12 @@ The maths is not duplicated: prediction is :func:`~forktrack.estimation.motion.p
 and the update :func:`~forktrack.estimation.iekf.iekf_kernel` — the numba cores behind
 :func:`~forktrack.estimation.motion.predict` and :func:`~forktrack.estimation.iekf.iekf_update`,
 called on preallocated arrays so that a batch allocates nothing but its ranges — and the initial
-fix is :func:`~forktrack.estimation.locator.multilaterate`. The cleaning and initialisation rules
+fix is :class:`~forktrack.estimation.initialise.InitWindow`. The cleaning and initialisation rules
 are those of run_locator (its module docstring): invalid rows are dropped and counted; the first
-cycle with ≥ 3 ranges and a non-degenerate geometry initialises (θ from the last IMU row at or
-before that stamp when the configuration uses the IMU); IMU rows at or before the initial stamp
+window of cycles covering ≥ 3 anchors with a non-degenerate geometry initialises (the window W is
+``init_window_s``, else estimated from the per-anchor rate of the rows seen so far, where
+run_locator uses the whole log; θ from the last IMU row at or before that stamp when the
+configuration uses the IMU); IMU rows at or before the initial stamp
 only seed θ, flow rows before it are dropped. An IMU row with exactly the initial stamp arrives
 after the cycle (code order), so it *revises* the initial fix (:data:`Step.REVISED`), as
 run_locator uses it for θ. A batch older than the filter's time is refused (:data:`Step.LATE`).
@@ -35,7 +37,8 @@ import numpy as np
 
 from forktrack.errors import DataError
 from forktrack.estimation.iekf import iekf_kernel, make_work
-from forktrack.estimation.locator import SENSOR_CONFIGS, Estimate, LocatorConfig, _sensors, multilaterate
+from forktrack.estimation.initialise import InitWindow, initial_state
+from forktrack.estimation.locator import SENSOR_CONFIGS, Estimate, LocatorConfig, _sensors
 from forktrack.estimation.motion import N_STATE, StateIndex, predict_inplace
 from forktrack.estimation.observations import ObsKind
 from forktrack.streams import Anchors, FlowStream, ImuStream, RangeStream, batch_bounds, merge_batches
@@ -57,9 +60,17 @@ class OnlineLocator:
     paper's range-bias correction (:func:`forktrack.campaign.correct_range_bias`)."""
 
     def __init__(
-        self, anchors: Anchors, config_name: str, cfg: LocatorConfig | None = None, *, profile=None
+        self,
+        anchors: Anchors,
+        config_name: str,
+        cfg: LocatorConfig | None = None,
+        *,
+        profile=None,
+        init_window_s: float | None = None,
     ) -> None:
         self.cfg = cfg or LocatorConfig()
+        self.init_window_s = init_window_s
+        self.init_info = None  #: InitInfo of the initial fix
         if config_name not in SENSOR_CONFIGS:
             _sensors(config_name, None, None)  # raises the locator's "unknown configuration" error
         self.config_name = config_name
@@ -121,6 +132,10 @@ class OnlineLocator:
         order = np.argsort(ids, kind="stable")
         self._ids_sorted, self._order = ids[order], order
         self._xyz = np.ascontiguousarray(anchors.positions(), float)
+        if getattr(self, "_init", None) is None:
+            self._init = InitWindow(self._xyz, self.cfg.tag_z_m, self.init_window_s)
+        else:
+            self._init.set_anchors(self._xyz)
         self._ensure_work(max(4, ids.shape[0]))
 
     def _ensure_work(self, m: int) -> None:
@@ -221,25 +236,14 @@ class OnlineLocator:
 
     def _initialise(self, t, rows, r, var) -> Step:
         self.counts["uwb_cycles_before_init"] += 1
-        if r.shape[0] < 3:
-            return Step.SKIPPED
-        fix = multilaterate(self._xyz[rows], r, np.sqrt(var), self.cfg.tag_z_m)
+        fix = self._init.add(t, rows, r, var, np.zeros(rows.shape[0], np.int64))
+        self.counts["init_rejected"] = self._init.rejected
         if fix is None:
-            self.counts["init_rejected"] += 1
             return Step.SKIPPED
         self.counts["uwb_cycles_before_init"] -= 1
-        c = self.cfg
-        self.x[:] = 0.0
-        self.x[:2] = fix[0]
-        self.P[:, :] = np.diag(
-            [0, 0]
-            + [c.init_velocity_sigma_mps**2] * 2
-            + [c.init_accel_sigma_mps2**2] * 2
-            + [np.pi**2, c.init_yaw_rate_sigma_radps**2]
-        )
-        self.P[:2, :2] = fix[1]
-        if np.isfinite(self._prior_imu_yaw):
-            self._seed_yaw(self._prior_imu_yaw)
+        x0, P0 = initial_state(fix, self.cfg, self._prior_imu_yaw)
+        self.x[:], self.P[:, :] = x0, P0
+        self.init_info = fix.info
         self.t = self._t0 = float(t)
         self.initialised = self._fresh = True
         return Step.INIT
@@ -311,6 +315,7 @@ class OnlineLocator:
         """Forget the state (e.g. after ROS time jumped back); anchors and counters stay."""
         self.initialised, self._fresh, self.t = False, False, -np.inf
         self._prior_imu_yaw = np.nan
+        self._init = InitWindow(self._xyz, self.cfg.tag_z_m, self.init_window_s)
 
 
 def _corrected(r: np.ndarray, anchor_id: np.ndarray, profile) -> np.ndarray:
@@ -337,13 +342,14 @@ def run_online(
     cfg: LocatorConfig | None = None,
     *,
     profile=None,
+    init_window_s: float | None = None,
 ) -> Estimate:
     """Feed whole streams batch by batch through an :class:`OnlineLocator`, in run_locator's order;
     returns one row per INIT/UPDATE (a REVISED step rewrites the initial row)."""
     _sensors(config_name, imu, flow)
     imu = imu if "imu" in SENSOR_CONFIGS[config_name] else None
     flow = flow if "flow" in SENSOR_CONFIGS[config_name] else None
-    loc = OnlineLocator(anchors, config_name, cfg, profile=profile)
+    loc = OnlineLocator(anchors, config_name, cfg, profile=profile, init_window_s=init_window_s)
     bounds = batch_bounds(ranges.t_s, ranges.seq)
     batch_t = ranges.t_s[bounds[1:] - 1] if len(ranges) else np.zeros(0)
     times = {
