@@ -27,7 +27,9 @@ def _cfg(inputs) -> LocatorConfig:
     )
 
 
-@pytest.mark.parametrize("config", ["uwb", "uwb+imu", "uwb+imu+flow"])
+@pytest.mark.parametrize(
+    "config", ["uwb", "uwb+imu", "uwb+imu+flow", "uwb+nlos", "uwb+imu+flow+nlos", "uwb+gate"]
+)
 def test_online_matches_run_locator(run_b, config):
     inp, cfg = run_b, _cfg(run_b)
     prof = get_profile(inp.meta["profile"])

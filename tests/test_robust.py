@@ -24,13 +24,15 @@ from forktrack.estimation import (
     run_locator,
 )
 from forktrack.estimation import observations as obs
-from forktrack.estimation.iekf import make_work
+from forktrack.estimation.iekf import IekfSettings, Measurement, make_work
+from forktrack.estimation.models import registry
 from forktrack.estimation.robust import (
-    irls_range_kernel,
+    RobustParams,
+    irls_range_kernel_coded,
     irls_rho2,
     irls_weight,
     make_scratch,
-    robust_range_update,
+    robust_range_update_coded,
 )
 from forktrack.streams import Anchors, RangeStream
 
@@ -54,15 +56,45 @@ def _update(x, P, y, var, *, gate=False, loo=False, mode=0, cls=False, p_soft=No
     m = y.shape[0]
     gate_thr, loo_thr = rc.thresholds()
     kc = rc.huber_k if mode == 1 else rc.cauchy_c
-    params = np.array([gate_thr, loo_thr, rc.loo_min_ranges, kc, rc.hard_reject_probability,
-                       rc.soft_var_scale, rc.hard_var_scale])  # fmt: skip
+    rp = RobustParams(
+        True,
+        cls,
+        gate,
+        loo,
+        mode,
+        gate_thr,
+        loo_thr,
+        rc.loo_min_ranges,
+        kc,
+        rc.hard_reject_probability,
+        rc.soft_var_scale,
+        rc.hard_var_scale,
+        rc.reopen_cycles,
+    )
     xo, Po = np.zeros(8), np.zeros((8, 8))
     status, weight, nu = np.zeros(m, np.int64), np.zeros(m), np.zeros(m)
     ps = np.zeros(m) if p_soft is None else np.asarray(p_soft, float)
     ph = np.zeros(m) if p_hard is None else np.asarray(p_hard, float)
-    res = robust_range_update(x, P, y, var, np.arange(m, dtype=np.int64), m, anchors, TAG_Z, np.zeros(2),
-                              np.zeros((1, 8)), 50, 1e-4, ps, ph, cls, gate, loo, mode, params, force_open,
-                              xo, Po, nu, status, weight, make_scratch(m), make_work(m))  # fmt: skip
+    meas = Measurement(y, var, np.ascontiguousarray(anchors, float), m)
+    res = robust_range_update_coded(
+        registry.model_table(),
+        np.array([TAG_Z]),
+        x,
+        P,
+        meas,
+        IekfSettings(50, 1e-4),
+        ps,
+        ph,
+        rp,
+        force_open,
+        xo,
+        Po,
+        nu,
+        status,
+        weight,
+        make_scratch(m, 3),
+        make_work(m),
+    )
     return xo, Po, status, weight, res
 
 
@@ -170,9 +202,22 @@ def test_irls_mode_zero_equals_the_plain_iekf():
     y = _ranges_at((8.2, 6.9)) + rng.normal(0, SIGMA, 6)
     var = np.full(6, SIGMA**2)
     xo, Po, nu, w, r = np.zeros(8), np.zeros((8, 8)), np.zeros(6), np.zeros(6), np.zeros(6)
-    it, conv, nis, _ = irls_range_kernel(x, P, y, var, 6, ANCHORS_XYZ, np.arange(6), TAG_Z, np.zeros(2),
-                                         np.zeros((1, 8)), 50, 1e-4, 0, 1.0, xo, Po, nu, w, r,
-                                         make_work(6))  # fmt: skip
+    it, conv, nis, _ = irls_range_kernel_coded(
+        registry.model_table(),
+        np.array([TAG_Z]),
+        x,
+        P,
+        Measurement(y, var, ANCHORS_XYZ, 6),
+        IekfSettings(50, 1e-4),
+        0,
+        1.0,
+        xo,
+        Po,
+        nu,
+        w,
+        r,
+        make_work(6),
+    )
     ref = iekf_update(x, P, y, var, 0, anchors_xyz=ANCHORS_XYZ, tag_z_m=TAG_Z)
     np.testing.assert_array_equal(xo, ref.x)
     np.testing.assert_array_equal(Po, ref.P)

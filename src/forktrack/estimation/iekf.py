@@ -1,7 +1,7 @@
 """Iterated extended Kalman filter update (paper eqs. 12–18) as a pure function.
 
 Symbols (FilterPy style; x, P, F, Q in :mod:`forktrack.estimation.motion`, h, H, R in
-:mod:`forktrack.estimation.observations`): ``x⁻, P⁻`` the prior (predicted) state and covariance,
+:mod:`forktrack.estimation.models`): ``x⁻, P⁻`` the prior (predicted) state and covariance,
 ``y`` the measurement, ``S = H P⁻ Hᵀ + R`` the innovation covariance, ``K = P⁻ Hᵀ S⁻¹`` the gain,
 ``ν = y − h(x⁻)`` the innovation, ``NIS = νᵀ S⁻¹ ν`` its normalised squared size.
 
@@ -28,6 +28,9 @@ Implementation notes:
   ``P = A − (AHᵀ)Kᵀ + K R Kᵀ``; with ``max_iter=1`` the result is exactly the EKF;
 - ``iterations`` counts linearisations; a linear h therefore reports 2 (the second one confirms
   that Γ no longer decreases) although the first step already lands on the solution;
+- the kernel is generic: the model is a :class:`Model` record (its compiled evaluate function
+  from the registry, compact H columns, angle components, constants) and the measurement a
+  :class:`Measurement` record (y, variances, aux rows, m) — no per-sensor code here;
 - NIS is evaluated at the prior linearisation (i = 0), where the innovation is Gaussian under
   the filter's own model: ``ν = y − h(x⁻)``, ``S = H(x⁻) P⁻ H(x⁻)ᵀ + R``.
 """
@@ -35,23 +38,26 @@ Implementation notes:
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-from forktrack.estimation.observations import (
-    N_STATE,
-    ObsKind,
-    model_args,
-    obs_cols,
-    obs_eval,
-    residual,
-    wrap_angle,
-)
+from forktrack.estimation.motion import N_STATE, wrap_angle
 
 #: largest number of step halvings per iteration (µ ≥ 2⁻¹²).
 MAX_HALVINGS = 12
+
+#: one model resolved from the registry: compiled evaluate, compact H columns (nc of them),
+#: angle components (nangles), constants
+Model = namedtuple("Model", "fn cols nc angles nangles consts")
+#: one event's measurement: components y (m,), variances var (m,), aux rows (m, w)
+Measurement = namedtuple("Measurement", "y var aux m")
+#: IEKF stopping rule: at most max_iter linearisations, relative decrease of Γ below tol
+IekfSettings = namedtuple("IekfSettings", "max_iter tol")
+#: work arrays of the update (rows up to max_m)
+Work = namedtuple("Work", "h H hn Hn HP S L w g gn xc xn htw K A B")
 
 
 @dataclass(frozen=True)
@@ -68,15 +74,43 @@ class UpdateResult:
 
 @njit(cache=True, error_model="numpy")
 def make_work(max_m):
-    """Preallocated work arrays for :func:`iekf_kernel` (rows up to ``max_m``)."""
+    """Preallocated :class:`Work` arrays for :func:`iekf_kernel` (rows up to ``max_m``)."""
     n = N_STATE
-    return (
-        np.zeros(max_m), np.zeros((max_m, n)), np.zeros(max_m), np.zeros((max_m, n)),  # h H hn Hn
-        np.zeros((max_m, n)), np.zeros((max_m, max_m)), np.zeros((max_m, max_m)), np.zeros(max_m),  # HP S L w
-        np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n),  # g gn xc xn Hᵀw
-        np.zeros((n, max_m)), np.zeros((n, n)), np.zeros((n, max_m)),  # K A B
-        np.zeros(n, dtype=np.int64),  # cols
-    )  # fmt: skip
+    return Work(
+        np.zeros(max_m),
+        np.zeros((max_m, n)),
+        np.zeros(max_m),
+        np.zeros((max_m, n)),
+        np.zeros((max_m, n)),
+        np.zeros((max_m, max_m)),
+        np.zeros((max_m, max_m)),
+        np.zeros(max_m),
+        np.zeros(n),
+        np.zeros(n),
+        np.zeros(n),
+        np.zeros(n),
+        np.zeros(n),
+        np.zeros((n, max_m)),
+        np.zeros((n, n)),
+        np.zeros((n, max_m)),
+    )
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def resolve_model(table, code, consts):
+    """The :class:`Model` record of registry code ``code`` with the sensor's constants."""
+    return Model(
+        table.fns[code], table.cols[code], table.ncols[code], table.angles[code], table.nangles[code], consts
+    )
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def residual(mdl, j, v):
+    """Residual component j of ``y − h``; the model's angle components wrapped to (−π, π]."""
+    for a in range(mdl.nangles):
+        if mdl.angles[a] == j:
+            return wrap_angle(v)
+    return v
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -114,7 +148,7 @@ def chol_solve(L, m, b, out):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _innovation_cov(H, cols, nc, P, r_var, m, HP, S):
+def innovation_cov(H, cols, nc, P, r_var, m, HP, S):
     """HP = H P (m×8) and S = HP Hᵀ + R (m×m), H compact on the columns ``cols[:nc]``."""
     for j in range(m):
         for k in range(N_STATE):
@@ -135,11 +169,11 @@ def _innovation_cov(H, cols, nc, P, r_var, m, HP, S):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _cost(kind, y, h, r_var, m, g, xn, xp):
+def map_cost(mdl, y, h, r_var, m, g, xn, xp):
     """Γ = Σ (y − h)²/r + gᵀ(x − x⁻), where x − x⁻ = P⁻ g."""
     c = 0.0
     for j in range(m):
-        e = residual(kind, j, y[j] - h[j])
+        e = residual(mdl, j, y[j] - h[j])
         c += e * e / r_var[j]
     for k in range(N_STATE):
         c += g[k] * (xn[k] - xp[k])
@@ -147,7 +181,7 @@ def _cost(kind, y, h, r_var, m, g, xn, xp):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _joseph(P, H, cols, nc, HP, L, r_var, m, K, A, B, P_out):
+def joseph_update(P, H, cols, nc, HP, L, r_var, m, K, A, B, P_out):
     """P_out = (I − KH)P(I − KH)ᵀ + K R Kᵀ with K = (S⁻¹ HP)ᵀ from the factor L of S."""
     n = N_STATE
     for k in range(n):
@@ -178,13 +212,13 @@ def _joseph(P, H, cols, nc, HP, L, r_var, m, K, A, B, P_out):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _step(kind, y, h, H, cols, nc, P, r_var, m, g, HP, S, L, w):
+def linearise(mdl, y, h, H, P, r_var, m, g, HP, S, L, w):
     """Linearise at the current iterate: HP, S, L, w = S⁻¹(y − h + HP g). False if S is not PD."""
-    _innovation_cov(H, cols, nc, P, r_var, m, HP, S)
+    innovation_cov(H, mdl.cols, mdl.nc, P, r_var, m, HP, S)
     if not cholesky(S, L, m):
         return False
     for j in range(m):
-        s = residual(kind, j, y[j] - h[j])
+        s = residual(mdl, j, y[j] - h[j])
         for k in range(N_STATE):
             s += HP[j, k] * g[k]
         w[j] = s
@@ -193,21 +227,20 @@ def _step(kind, y, h, H, cols, nc, P, r_var, m, g, HP, S, L, w):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _start(kind, xp, y, r_var, m, h, g, xc, nu_out):
+def start_iterate(mdl, xp, y, r_var, m, h, g, xc, nu_out):
     """Iterate 0 = the prior (g = 0); ν = y − h(x⁻) into nu_out; returns Γ(x⁻)."""
     for k in range(N_STATE):
         g[k] = 0.0
         xc[k] = xp[k]
     gam = 0.0
     for j in range(m):
-        nu_out[j] = residual(kind, j, y[j] - h[j])
+        nu_out[j] = residual(mdl, j, y[j] - h[j])
         gam += nu_out[j] * nu_out[j] / r_var[j]
     return gam
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _line_search(kind, y, xp, P, r_var, m, g, htw, gam, tol, anchors, rows, tag_z, lever, flow_dt, lin_H,
-                 gn, xn, hn, Hn):  # fmt: skip
+def line_search(mdl, y, aux, xp, P, r_var, m, g, htw, gam, tol, gn, xn, hn, Hn):
     """Try g ← (1 − µ)g + µHᵀw for µ = 1, ½, ¼, … until Γ decreases; returns (accepted, Γ_new).
     A change of Γ within ``tol`` relative (either sign) ends the search; it is accepted if ≤."""
     mu = 1.0
@@ -220,8 +253,8 @@ def _line_search(kind, y, xp, P, r_var, m, g, htw, gam, tol, anchors, rows, tag_
             for q in range(N_STATE):
                 s += P[k, q] * gn[q]
             xn[k] = s
-        obs_eval(kind, xn, m, anchors, rows, tag_z, lever, flow_dt, lin_H, hn, Hn)
-        gam_n = _cost(kind, y, hn, r_var, m, gn, xn, xp)
+        mdl.fn(xn, m, aux, mdl.consts, hn, Hn)
+        gam_n = map_cost(mdl, y, hn, r_var, m, gn, xn, xp)
         if gam_n < gam or gam_n - gam <= tol * gam:
             return gam_n <= gam, gam_n
         mu *= 0.5
@@ -229,7 +262,7 @@ def _line_search(kind, y, xp, P, r_var, m, g, htw, gam, tol, anchors, rows, tag_
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _ht_w(H, cols, nc, w, m, out):
+def ht_w(H, cols, nc, w, m, out):
     """out = Hᵀ w (8,) for the compact H."""
     for k in range(N_STATE):
         out[k] = 0.0
@@ -241,20 +274,22 @@ def _ht_w(H, cols, nc, w, m, out):
 
 
 @njit(cache=True, error_model="numpy")
-def iekf_kernel(xp, P, y, r_var, m, kind, anchors, rows, tag_z, lever, flow_dt, lin_H, max_iter, tol,
-                x_out, P_out, nu_out, work):  # fmt: skip
-    """IEKF update into ``x_out`` (8,), ``P_out`` (8, 8), ``nu_out`` (≥ m,).
+def iekf_kernel(mdl, xp, P, meas, settings, x_out, P_out, nu_out, work):
+    """IEKF update of ``(x⁻ = xp, P⁻ = P)`` with ``meas`` (:class:`Measurement`) of model ``mdl``
+    (:class:`Model`) into ``x_out`` (8,), ``P_out`` (8, 8), ``nu_out`` (≥ m,).
 
     Returns ``(iterations, converged, nis)``; on a non-positive-definite S the prior is returned
     with ``iterations = 0``.
     """
-    h, H, hn, Hn, HP, S, L, w, g, gn, xc, xn, htw, K, A, B, cols = work
-    nc = obs_cols(kind, cols)
-    obs_eval(kind, xp, m, anchors, rows, tag_z, lever, flow_dt, lin_H, h, H)
-    gam = _start(kind, xp, y, r_var, m, h, g, xc, nu_out)
+    y, r_var, aux, m = meas.y, meas.var, meas.aux, meas.m
+    max_iter, tol = settings.max_iter, settings.tol
+    h, H, hn, Hn, g, gn, xc, xn = work.h, work.H, work.hn, work.Hn, work.g, work.gn, work.xc, work.xn
+    cols, nc = mdl.cols, mdl.nc
+    mdl.fn(xp, m, aux, mdl.consts, h, H)
+    gam = start_iterate(mdl, xp, y, r_var, m, h, g, xc, nu_out)
     it, converged, nis, last_in_n = 0, False, np.nan, False
     while it < max_iter:
-        if not _step(kind, y, h, H, cols, nc, P, r_var, m, g, HP, S, L, w):
+        if not linearise(mdl, y, h, H, P, r_var, m, g, work.HP, work.S, work.L, work.w):
             it = 0  # S not positive definite (corrupt P): keep the prior
             break
         it += 1
@@ -262,13 +297,12 @@ def iekf_kernel(xp, P, y, r_var, m, kind, anchors, rows, tag_z, lever, flow_dt, 
         if it == 1:
             nis = 0.0
             for j in range(m):
-                nis += nu_out[j] * w[j]
+                nis += nu_out[j] * work.w[j]
         if gam <= 1e-300:
             converged = True
             break
-        _ht_w(H, cols, nc, w, m, htw)
-        accepted, gam_n = _line_search(kind, y, xp, P, r_var, m, g, htw, gam, tol, anchors, rows, tag_z,
-                                       lever, flow_dt, lin_H, gn, xn, hn, Hn)  # fmt: skip
+        ht_w(H, cols, nc, work.w, m, work.htw)
+        accepted, gam_n = line_search(mdl, y, aux, xp, P, r_var, m, g, work.htw, gam, tol, gn, xn, hn, Hn)
         if not accepted:
             converged = True
             break
@@ -283,7 +317,9 @@ def iekf_kernel(xp, P, y, r_var, m, kind, anchors, rows, tag_z, lever, flow_dt, 
         x_out[:] = xp
         P_out[:, :] = P
         return 0, False, nis
-    _joseph(P, Hn if last_in_n else H, cols, nc, HP, L, r_var, m, K, A, B, P_out)
+    joseph_update(
+        P, Hn if last_in_n else H, cols, nc, work.HP, work.L, r_var, m, work.K, work.A, work.B, P_out
+    )
     x_out[:] = xc
     x_out[6] = wrap_angle(x_out[6])
     return it, converged, nis
@@ -294,31 +330,40 @@ def iekf_update(
     P_prior: np.ndarray,
     y: np.ndarray,
     R: np.ndarray,
-    kind: ObsKind | int,
+    kind,
     *,
     anchors_xyz: np.ndarray | None = None,
     tag_z_m: float = 1.5,
     lever_arm_m: tuple[float, float] = (0.0, 1.0),
     flow_dt_s: float = 0.1,
     lin_H: np.ndarray | None = None,
+    aux: np.ndarray | None = None,
+    consts: np.ndarray | None = None,
     max_iter: int = 50,
     tol: float = 1e-4,
 ) -> UpdateResult:
-    """One IEKF update of ``(x⁻, P⁻)`` with measurement ``y`` of model ``kind``.
+    """One IEKF update of ``(x⁻, P⁻)`` with measurement ``y`` of model ``kind`` (an
+    :class:`~forktrack.estimation.models.ObsKind`, any registered model code, or a
+    :class:`~forktrack.estimation.models.MeasurementModel`).
 
     ``R`` is the measurement covariance: its diagonal of variances (m,) or a diagonal (m, m)
-    matrix. Model parameters: ``anchors_xyz`` (m, 3) one anchor per range (RANGE), ``tag_z_m``,
-    ``lever_arm_m`` and ``flow_dt_s`` (FLOW), ``lin_H`` (m, 8) (LINEAR). The inputs are not
-    modified.
+    matrix. Built-in model parameters: ``anchors_xyz`` (m, 3) one anchor per range (RANGE),
+    ``tag_z_m``, ``lever_arm_m`` and ``flow_dt_s`` (FLOW), ``lin_H`` (m, 8) (LINEAR); any model:
+    ``aux`` (m, w) and ``consts`` directly. The inputs are not modified.
     """
-    m, anchors, rows, tag_z, lever, flow_dt, lin = model_args(
-        kind, anchors_xyz=anchors_xyz, tag_z_m=tag_z_m, lever_arm_m=lever_arm_m, flow_dt_s=flow_dt_s,
-        lin_H=lin_H,
-    )  # fmt: skip
-    r_var = _diag_variances(R, m)
+    from forktrack.estimation.models import builtin_aux, registry
+
+    code = kind if isinstance(kind, int | np.integer) else registry.model_code(kind)
     y = np.ascontiguousarray(y, dtype=float).reshape(-1)
-    if y.shape[0] != m:
-        raise ValueError(f"measurement has {y.shape[0]} components, the model has {m}")
+    if aux is None or consts is None:
+        a, c = builtin_aux(int(code), y.shape[0], anchors_xyz, tag_z_m, lever_arm_m, flow_dt_s, lin_H)
+        aux = a if aux is None else aux
+        consts = c if consts is None else consts
+    aux = np.ascontiguousarray(np.atleast_2d(np.asarray(aux, float)))
+    m = y.shape[0]
+    if aux.shape[0] != m:
+        raise ValueError(f"measurement has {m} components, the model's aux rows {aux.shape[0]}")
+    r_var = _diag_variances(R, m)
     if max_iter < 1:
         raise ValueError(f"max_iter must be >= 1, got {max_iter}")
     x_out = np.zeros(N_STATE)
@@ -326,11 +371,26 @@ def iekf_update(
     nu = np.zeros(m)
     xp = np.ascontiguousarray(x_prior, dtype=float)
     Pp = np.ascontiguousarray(P_prior, dtype=float)
-    it, conv, nis = iekf_kernel(
-        xp, Pp, y, r_var, m, int(kind), anchors, rows, tag_z, lever, flow_dt, lin, int(max_iter),
-        float(tol), x_out, P_out, nu, make_work(m),
-    )  # fmt: skip
+    it, conv, nis = update_coded(
+        registry.model_table(),
+        int(code),
+        np.ascontiguousarray(consts, float),
+        xp,
+        Pp,
+        Measurement(y, r_var, aux, m),
+        IekfSettings(int(max_iter), float(tol)),
+        x_out,
+        P_out,
+        nu,
+        make_work(m),
+    )
     return UpdateResult(x_out, P_out, int(it), bool(conv), nu, float(nis))
+
+
+@njit(cache=True, error_model="numpy")
+def update_coded(table, code, consts, xp, P, meas, settings, x_out, P_out, nu_out, work):
+    """:func:`iekf_kernel` with the model of registry code ``code`` (:func:`resolve_model`)."""
+    return iekf_kernel(resolve_model(table, code, consts), xp, P, meas, settings, x_out, P_out, nu_out, work)
 
 
 def _diag_variances(R: np.ndarray, m: int) -> np.ndarray:

@@ -1,20 +1,22 @@
 """Incremental (online) locator: the same IEKF as :func:`~forktrack.estimation.locator.run_locator`,
 one batch at a time, for live use (the ROS node, :mod:`forktrack.ros.node`).
 
-The caller feeds batches in time order (stamp, then sensor code: UWB 0, IMU 1, flow 2 on equal
-stamps — the order of :func:`forktrack.streams.merge_batches`):
+The caller feeds batches in time order (stamp, then model code: UWB 0, IMU 1, flow 2, odometry 4
+on equal stamps — the order of :func:`forktrack.streams.merge_batches`):
 
-* :meth:`OnlineLocator.add_cycle` — one UWB cycle (the ranges sharing ``seq``), stamped with its
-  last range [s]; ranges [m] (bias-corrected with the profile given to the locator, if any);
+* :meth:`OnlineLocator.add_cycle` — one UWB cycle (the ranges sharing ``seq``, or one range of an
+  asynchronous tag), stamped with its last range [s]; ranges [m] (bias-corrected with the profile
+  given to the locator, if any); optional per-range NLOS evidence for the classifier strategies;
 * :meth:`OnlineLocator.add_imu` — body-frame specific force a_bx, a_by [m/s²], IMU yaw [rad],
   gyro z [rad/s];
 * :meth:`OnlineLocator.add_flow` — the PX4Flow fields (integrated flow [rad], distance [m],
-  integration time [s], quality 0…255).
+  integration time [s], quality 0…255);
+* :meth:`OnlineLocator.add_odom` — forward speed [m/s] and yaw rate [rad/s], either may be NaN;
+* :meth:`OnlineLocator.add_measurement` — one event of any registered sensor (y, variances, aux).
 
-The maths is not duplicated: prediction is :func:`~forktrack.estimation.motion.predict_inplace`
-and the update :func:`~forktrack.estimation.iekf.iekf_kernel` — the numba cores behind
-:func:`~forktrack.estimation.motion.predict` and :func:`~forktrack.estimation.iekf.iekf_update`,
-called on preallocated arrays so that a batch allocates nothing but its ranges — and the initial
+The maths is not duplicated: every event goes through :func:`~forktrack.estimation.step.event_step`,
+the one compiled step of run_locator (predict, update with the event's model, robust policy for
+ranges: every configuration, robust ones included, runs live), and the initial
 fix is :class:`~forktrack.estimation.initialise.InitWindow`. The cleaning and initialisation rules
 are those of run_locator (its module docstring): invalid rows are dropped and counted; the first
 window of cycles covering ≥ 3 anchors with a non-degenerate geometry initialises (the window W is
@@ -36,12 +38,47 @@ from enum import IntEnum
 import numpy as np
 
 from forktrack.errors import DataError
-from forktrack.estimation.iekf import iekf_kernel, make_work
+from forktrack.estimation.config import LocatorConfig, parse_config
+from forktrack.estimation.iekf import IekfSettings
 from forktrack.estimation.initialise import InitWindow, initial_state
-from forktrack.estimation.locator import SENSOR_CONFIGS, Estimate, LocatorConfig, _sensors
-from forktrack.estimation.motion import N_STATE, StateIndex, predict_inplace
-from forktrack.estimation.observations import ObsKind
-from forktrack.streams import Anchors, FlowStream, ImuStream, RangeStream, batch_bounds, merge_batches
+from forktrack.estimation.locator import Estimate, consts_table, sensor_streams
+from forktrack.estimation.models import ObsKind, flow_from_px4, registry
+from forktrack.estimation.models.odom import odom_rows
+from forktrack.estimation.motion import N_STATE, StateIndex
+from forktrack.estimation.robust import RangeStatus, robust_params
+from forktrack.estimation.step import FilterSettings, FilterState, MeasTable, event_step, make_step_buffers
+from forktrack.streams import (
+    Anchors,
+    FlowStream,
+    ImuStream,
+    OdomStream,
+    RangeStream,
+    batch_bounds,
+    merge_batches,
+)
+
+COUNT_KEYS = (
+    "ranges_total",
+    "ranges_invalid",
+    "ranges_unknown_anchor",
+    "uwb_cycles",
+    "uwb_cycles_empty",
+    "init_rejected",
+    "uwb_cycles_before_init",
+    "imu_rows",
+    "imu_rows_invalid",
+    "imu_before_init",
+    "flow_rows",
+    "flow_low_quality",
+    "flow_rows_invalid",
+    "flow_before_init",
+    "updates_uwb",
+    "updates_imu",
+    "updates_flow",
+    "not_converged",
+    "update_failed",
+    "late",
+)
 
 
 class Step(IntEnum):
@@ -57,7 +94,9 @@ class Step(IntEnum):
 class OnlineLocator:
     """The locator's IEKF as a state machine; state ``x`` (8,) and ``P`` (8, 8) by StateIndex, world
     frame, at time ``t`` [s] (the last batch's stamp). ``profile`` (a ChannelProfile) turns on the
-    paper's range-bias correction (:func:`forktrack.campaign.correct_range_bias`)."""
+    paper's range-bias correction (:func:`forktrack.campaign.correct_range_bias`). Any
+    configuration of :func:`~forktrack.estimation.config.parse_config` works, robust ones included
+    (``last_status`` / ``last_weight``: the robust diagnostics of the last UWB cycle)."""
 
     def __init__(
         self,
@@ -68,81 +107,70 @@ class OnlineLocator:
         profile=None,
         init_window_s: float | None = None,
     ) -> None:
-        self.cfg = cfg or LocatorConfig()
+        self.cfg = c = cfg or LocatorConfig()
+        self.sensors, self.strategy = parse_config(config_name)
+        self.config_name = config_name
+        self.profile = profile
         self.init_window_s = init_window_s
         self.init_info = None  #: InitInfo of the initial fix
-        if config_name not in SENSOR_CONFIGS:
-            _sensors(config_name, None, None)  # raises the locator's "unknown configuration" error
-        self.config_name = config_name
-        self.sensors = SENSOR_CONFIGS[config_name]
-        self.profile = profile
-        c = self.cfg
+        self._fs = FilterSettings(
+            c.jerk_sigma**2, float(c.yaw_accel_density), IekfSettings(int(c.max_iter), float(c.tol))
+        )
+        self._consts = consts_table(c, [s for s in registry.sensor_names() if s in self.sensors])
         self._imu_var = (
             np.array([c.imu_accel_sigma_mps2] * 2 + [c.imu_yaw_sigma_rad, c.imu_gyro_sigma_radps]) ** 2
         )
         self._flow_var = np.array([c.flow_velocity_sigma_mps] * 2 + [c.flow_yaw_rate_sigma_radps]) ** 2
-        self._lever = np.asarray(c.flow_lever_arm_m, float)
-        self._q_lin, self._q_ang = c.jerk_sigma**2, c.yaw_accel_density
-        self._y = np.zeros(4)
-        self._lin = np.zeros((1, N_STATE))
-        self._no_rows = np.zeros(1, np.int64)
-        self.x = np.zeros(N_STATE)
-        self.P = np.zeros((N_STATE, N_STATE))
-        self._xo = np.zeros(N_STATE)
-        self._Po = np.zeros((N_STATE, N_STATE))
-        self.t = -np.inf
+        self._st = FilterState(
+            np.zeros(N_STATE), np.zeros((N_STATE, N_STATE)), np.array([-np.inf]), np.zeros(1, np.int64)
+        )
         self.initialised = False
         self.last = (0, False, np.nan)  #: (iterations, converged, nis) of the last update
+        self.last_status = np.zeros(0, np.int64)
+        self.last_weight = np.zeros(0)
         self._t0 = np.nan
         self._fresh = False  # no batch processed since the initial fix
         self._prior_imu_yaw = np.nan
-        self.counts: dict[str, int] = dict.fromkeys(
-            (
-                "ranges_total",
-                "ranges_invalid",
-                "ranges_unknown_anchor",
-                "uwb_cycles",
-                "uwb_cycles_empty",
-                "init_rejected",
-                "uwb_cycles_before_init",
-                "imu_rows",
-                "imu_rows_invalid",
-                "imu_before_init",
-                "flow_rows",
-                "flow_low_quality",
-                "flow_rows_invalid",
-                "flow_before_init",
-                "updates_uwb",
-                "updates_imu",
-                "updates_flow",
-                "not_converged",
-                "update_failed",
-                "late",
-            ),
-            0,
-        )
+        self.counts: dict[str, int] = dict.fromkeys(COUNT_KEYS, 0)
+        for s in self.sensors - {"uwb", "imu", "flow"}:
+            self.counts.update(
+                {f"{s}_rows": 0, f"{s}_rows_invalid": 0, f"{s}_before_init": 0, f"updates_{s}": 0}
+            )
+        self._init = None
         self.set_anchors(anchors)
+
+    # --- state ----------------------------------------------------------------------------------------
+    @property
+    def x(self) -> np.ndarray:
+        return self._st.x
+
+    @property
+    def P(self) -> np.ndarray:
+        return self._st.P
+
+    @property
+    def t(self) -> float:
+        return float(self._st.t[0])
 
     # --- anchors ------------------------------------------------------------------------------------
     def set_anchors(self, anchors: Anchors) -> None:
         """Replace the anchor table (ids, positions [m], world frame); keeps the filter state."""
-        ids = np.asarray(anchors.anchor_id, np.int64)
+        ids = np.asarray(anchors.anchor_id)
         if np.unique(ids).shape[0] != ids.shape[0]:
             raise DataError("duplicate anchor ids", field="anchor_id")
         order = np.argsort(ids, kind="stable")
         self._ids_sorted, self._order = ids[order], order
-        self._xyz = np.ascontiguousarray(anchors.positions(), float)
-        if getattr(self, "_init", None) is None:
+        self._xyz = np.ascontiguousarray(anchors.positions(), float).reshape(-1, 3)
+        if self._init is None:
             self._init = InitWindow(self._xyz, self.cfg.tag_z_m, self.init_window_s)
         else:
             self._init.set_anchors(self._xyz)
-        self._ensure_work(max(4, ids.shape[0]))
+        self._ensure_buffers(max(4, ids.shape[0]))
 
-    def _ensure_work(self, m: int) -> None:
+    def _ensure_buffers(self, m: int) -> None:
         if getattr(self, "_max_m", 0) < m:
             self._max_m = m
-            self._work = make_work(m)
-            self._nu = np.zeros(m)
+            self._buf = make_step_buffers(m, 3)
 
     def _anchor_rows(self, anchor_id: np.ndarray) -> np.ndarray:
         """Anchor-table row of each id (−1 where unknown)."""
@@ -152,74 +180,76 @@ class OnlineLocator:
         pos = np.clip(np.searchsorted(self._ids_sorted, anchor_id), 0, n - 1)
         return np.where(self._ids_sorted[pos] == anchor_id, self._order[pos], -1).astype(np.int64)
 
-    # --- batches ------------------------------------------------------------------------------------
+    # --- events -------------------------------------------------------------------------------------
     def _admit(self, t: float) -> bool:
         if t < self.t:
             self.counts["late"] += 1
             return False
         return True
 
-    def _predict_to(self, t: float) -> None:
-        dt = t - self.t
-        if dt > 0.0:
-            predict_inplace(self.x, self.P, dt, self._q_lin, self._q_ang)
-            self.t = t
-
-    def _update(self, y, r_var, m, kind, rows, flow_dt) -> Step:
-        res = iekf_kernel(
-            self.x,
-            self.P,
-            y,
-            r_var,
-            m,
-            kind,
-            self._xyz,
-            rows,
-            self.cfg.tag_z_m,
-            self._lever,
-            flow_dt,
-            self._lin,
-            self.cfg.max_iter,
-            self.cfg.tol,
-            self._xo,
-            self._Po,
-            self._nu,
-            self._work,
+    def _update(self, name: str, t: float, y, var, aux, p_soft=None, p_hard=None) -> Step:
+        m = y.shape[0]
+        self._ensure_buffers(m)
+        z = np.zeros(m)
+        aux = np.ascontiguousarray(np.asarray(aux, float).reshape(m, -1))
+        tab = MeasTable(
+            np.ascontiguousarray(y, float),
+            np.ascontiguousarray(var, float),
+            aux,
+            z if p_soft is None else p_soft,
+            z if p_hard is None else p_hard,
+            np.zeros(m, np.int64),
+            np.ones(m),
         )
-        self.x[:] = self._xo
-        self.P[:, :] = self._Po
+        code = registry.model_code(registry.sensor(name).model)
+        rp = robust_params(self.strategy, self.cfg.robust, p_soft is not None)
+        res = event_step(
+            registry.model_table(), self._consts, code, float(t), 0, m, tab, self._fs, self._st, rp, self._buf
+        )
+        if name == "uwb":
+            self.last_status, self.last_weight = tab.status.copy(), tab.weight.copy()
         self.last = (int(res[0]), bool(res[1]), float(res[2]))
-        self.counts[("updates_uwb", "updates_imu", "updates_flow")[kind]] += 1
+        self.counts[f"updates_{name}"] += 1
         self.counts["not_converged"] += not res[1]
-        self.counts["update_failed"] += res[0] == 0
+        uwb_all_rejected = name == "uwb" and res[0] == 0 and res[3] > 0 and self.strategy is not None
+        self.counts["update_failed"] += res[0] == 0 and not uwb_all_rejected
         self._fresh = False
         return Step.UPDATE
 
     def add_cycle(
-        self, t: float, anchor_id: np.ndarray, range_m: np.ndarray, sigma_m: np.ndarray | float | None = None
+        self,
+        t: float,
+        anchor_id: np.ndarray,
+        range_m: np.ndarray,
+        sigma_m: np.ndarray | float | None = None,
+        *,
+        p_soft: np.ndarray | None = None,
+        p_hard: np.ndarray | None = None,
     ) -> Step:
         """One UWB cycle at stamp ``t`` [s]: anchor ids and ranges [m] (raw; corrected here with the
-        profile), σ [m] per range or scalar (default ``cfg.range_sigma_m``)."""
-        anchor_id = np.asarray(anchor_id, np.int64)
+        profile), σ [m] per range or scalar (default ``cfg.range_sigma_m``); ``p_soft``, ``p_hard``
+        per range: NLOS evidence (required by the ``cls``/``oracle`` strategies)."""
+        anchor_id = np.asarray(anchor_id)
         r = np.asarray(range_m, float)
         self.counts["ranges_total"] += r.shape[0]
         self.counts["uwb_cycles"] += 1
         if not self._admit(t):
             return Step.LATE
+        if self.strategy is not None and self.strategy.evidence_required and p_soft is None:
+            raise DataError(
+                f"configuration {self.config_name!r} needs per-range NLOS evidence", field="evidence"
+            )
         if self.profile is not None and r.shape[0]:
             r = _corrected(r, anchor_id, self.profile)
         rows = self._anchor_rows(anchor_id)
         unknown = rows < 0
         self.counts["ranges_unknown_anchor"] += int(np.count_nonzero(unknown))
         if self.cfg.unknown_anchor == "error" and unknown.any():
-            raise DataError(
-                f"range refers to unknown anchor id {int(anchor_id[unknown][0])}", field="anchor_id"
-            )
+            raise DataError(f"range refers to unknown anchor id {anchor_id[unknown][0]}", field="anchor_id")
         good = np.isfinite(r) & (r > 0)
         self.counts["ranges_invalid"] += int(np.count_nonzero(~good))
         keep = good & ~unknown
-        m = int(np.count_nonzero(keep))
-        if m == 0:
+        if not keep.any():
             self.counts["uwb_cycles_empty"] += 1
             return Step.SKIPPED
         sigma = np.broadcast_to(
@@ -230,9 +260,16 @@ class OnlineLocator:
         rows, r, var = np.ascontiguousarray(rows[keep]), np.ascontiguousarray(r[keep]), sigma[keep] ** 2
         if not self.initialised:
             return self._initialise(t, rows, r, var)
-        self._ensure_work(m)
-        self._predict_to(t)
-        return self._update(r, var, m, int(ObsKind.RANGE), rows, 1.0)
+        use_cls = self.strategy is not None and self.strategy.classifier and p_soft is not None
+        ev = (
+            (
+                np.ascontiguousarray(np.asarray(p_soft, float)[keep]),
+                np.ascontiguousarray(np.asarray(p_hard, float)[keep]),
+            )
+            if use_cls
+            else (None, None)
+        )
+        return self._update("uwb", t, r, var, self._xyz[rows], *ev)
 
     def _initialise(self, t, rows, r, var) -> Step:
         self.counts["uwb_cycles_before_init"] += 1
@@ -242,23 +279,24 @@ class OnlineLocator:
             return Step.SKIPPED
         self.counts["uwb_cycles_before_init"] -= 1
         x0, P0 = initial_state(fix, self.cfg, self._prior_imu_yaw)
-        self.x[:], self.P[:, :] = x0, P0
+        self._st.x[:], self._st.P[:, :] = x0, P0
+        self._st.t[0] = self._t0 = float(t)
+        self._st.bad_streak[0] = 0
         self.init_info = fix.info
-        self.t = self._t0 = float(t)
         self.initialised = self._fresh = True
+        self.last_status = np.full(rows.shape[0], int(RangeStatus.INIT), np.int64)
         return Step.INIT
 
     def _seed_yaw(self, yaw: float) -> None:
-        self.x[StateIndex.THETA] = yaw
-        self.P[StateIndex.THETA, StateIndex.THETA] = self.cfg.imu_yaw_sigma_rad**2
+        self._st.x[StateIndex.THETA] = yaw
+        self._st.P[StateIndex.THETA, StateIndex.THETA] = self.cfg.imu_yaw_sigma_rad**2
 
     def add_imu(self, t: float, ax_mps2: float, ay_mps2: float, yaw_rad: float, wz_radps: float) -> Step:
         """One IMU row at stamp ``t`` [s] (body frame: specific force x/y, yaw, gyro z)."""
         if "imu" not in self.sensors:
             return Step.SKIPPED
         self.counts["imu_rows"] += 1
-        y = self._y
-        y[0], y[1], y[2], y[3] = ax_mps2, ay_mps2, yaw_rad, wz_radps
+        y = np.array([ax_mps2, ay_mps2, yaw_rad, wz_radps], float)
         if not (np.isfinite(t) and np.isfinite(y).all()):
             self.counts["imu_rows_invalid"] += 1
             return Step.SKIPPED
@@ -271,8 +309,7 @@ class OnlineLocator:
             return Step.REVISED
         if not self._admit(t):
             return Step.LATE
-        self._predict_to(t)
-        return self._update(y, self._imu_var, 4, int(ObsKind.IMU), self._no_rows, 1.0)
+        return self._update("imu", t, y, self._imu_var, np.zeros((4, 1)))
 
     def add_flow(
         self,
@@ -285,7 +322,7 @@ class OnlineLocator:
         quality: int,
     ) -> Step:
         """One PX4Flow row at stamp ``t`` [s] (end of its integration interval); u from the PX4
-        fields as :func:`~forktrack.estimation.observations.flow_from_px4`."""
+        fields as :func:`~forktrack.estimation.models.flow_from_px4`."""
         if "flow" not in self.sensors:
             return Step.SKIPPED
         self.counts["flow_rows"] += 1
@@ -293,27 +330,51 @@ class OnlineLocator:
             self.counts["flow_low_quality"] += 1
             return Step.SKIPPED
         dt, h = float(integration_time_s), float(distance_m)
-        y = self._y
+        y = np.full(3, np.nan)
         if dt > 0 and h > 0:
-            y[0], y[1], y[2] = (
-                integrated_y_rad * h / dt,
-                -integrated_x_rad * h / dt,
-                integrated_zgyro_rad / dt,
-            )
-        if not (dt > 0 and h > 0 and np.isfinite(y[:3]).all()):
+            y = flow_from_px4(integrated_x_rad, integrated_y_rad, integrated_zgyro_rad, h, dt).reshape(3)
+        if not (dt > 0 and h > 0 and np.isfinite(y).all()):
             self.counts["flow_rows_invalid"] += 1
             return Step.SKIPPED
+        return self._after_init("flow", t, y, self._flow_var, np.full((3, 1), dt))
+
+    def add_odom(self, t: float, speed_mps: float, yaw_rate_radps: float) -> Step:
+        """One odometry row at stamp ``t`` [s]: forward speed [m/s] and yaw rate [rad/s], either NaN."""
+        if "odom" not in self.sensors:
+            return Step.SKIPPED
+        self.counts["odom_rows"] += 1
+        c = self.cfg
+        rows, dropped = odom_rows(
+            np.array([t], float),
+            np.array([speed_mps], float),
+            np.array([yaw_rate_radps], float),
+            c.odom_speed_sigma_mps**2,
+            c.odom_yaw_rate_sigma_radps**2,
+        )
+        if dropped:
+            self.counts["odom_rows_invalid"] += 1
+            return Step.SKIPPED
+        return self._after_init("odom", t, rows.y, rows.var, rows.aux)
+
+    def add_measurement(self, sensor: str, t: float, y, var, aux) -> Step:
+        """One event of any registered sensor of the configuration: components y, variances, aux
+        rows (its model's layout), already cleaned."""
+        if sensor not in self.sensors or sensor == "uwb":
+            return Step.SKIPPED
+        return self._after_init(sensor, t, np.asarray(y, float), np.asarray(var, float), aux)
+
+    def _after_init(self, name: str, t: float, y, var, aux) -> Step:
         if not self.initialised:
-            self.counts["flow_before_init"] += 1
+            self.counts[f"{name}_before_init"] += 1
             return Step.SKIPPED
         if not self._admit(t):
             return Step.LATE
-        self._predict_to(t)
-        return self._update(y, self._flow_var, 3, int(ObsKind.FLOW), self._no_rows, dt)
+        return self._update(name, t, y, var, aux)
 
     def reset(self) -> None:
         """Forget the state (e.g. after ROS time jumped back); anchors and counters stay."""
-        self.initialised, self._fresh, self.t = False, False, -np.inf
+        self.initialised, self._fresh = False, False
+        self._st.t[0] = -np.inf
         self._prior_imu_yaw = np.nan
         self._init = InitWindow(self._xyz, self.cfg.tag_z_m, self.init_window_s)
 
@@ -343,39 +404,26 @@ def run_online(
     *,
     profile=None,
     init_window_s: float | None = None,
+    odom: OdomStream | None = None,
+    evidence=None,
 ) -> Estimate:
     """Feed whole streams batch by batch through an :class:`OnlineLocator`, in run_locator's order;
     returns one row per INIT/UPDATE (a REVISED step rewrites the initial row)."""
-    _sensors(config_name, imu, flow)
-    imu = imu if "imu" in SENSOR_CONFIGS[config_name] else None
-    flow = flow if "flow" in SENSOR_CONFIGS[config_name] else None
+    sensors, _ = parse_config(config_name)
+    streams = sensor_streams(imu, flow, odom)
+    for s in sensors - {"uwb"}:
+        if streams.get(registry.sensor(s).stream) is None:
+            raise DataError(f"configuration {config_name!r} needs a {s} stream", field=s)
     loc = OnlineLocator(anchors, config_name, cfg, profile=profile, init_window_s=init_window_s)
     bounds = batch_bounds(ranges.t_s, ranges.seq)
-    batch_t = ranges.t_s[bounds[1:] - 1] if len(ranges) else np.zeros(0)
-    times = {
-        0: batch_t,
-        1: imu.t_s if imu is not None else np.zeros(0),
-        2: flow.t_s if flow is not None else np.zeros(0),
-    }
+    times = {int(ObsKind.RANGE): ranges.t_s[bounds[1:] - 1] if len(ranges) else np.zeros(0)}
+    for name, code in (("imu", ObsKind.IMU), ("flow", ObsKind.FLOW), ("odom", ObsKind.ODOM)):
+        if name in sensors:
+            times[int(code)] = streams[name].t_s
     codes, idx = merge_batches(times)
     rows: list[tuple] = []
     for c, b in zip(codes.tolist(), idx.tolist(), strict=True):
-        t = float(times[c][b])
-        if c == 0:
-            s = slice(bounds[b], bounds[b + 1])
-            step = loc.add_cycle(t, ranges.anchor_id[s], ranges.range_m[s])
-        elif c == 1:
-            step = loc.add_imu(t, imu.ax_mps2[b], imu.ay_mps2[b], imu.yaw_rad[b], imu.wz_radps[b])
-        else:
-            step = loc.add_flow(
-                t,
-                flow.integrated_x_rad[b],
-                flow.integrated_y_rad[b],
-                flow.integrated_zgyro_rad[b],
-                flow.distance_m[b],
-                flow.integration_time_s[b],
-                int(flow.quality[b]),
-            )
+        step = _feed(loc, c, b, float(times[c][b]), ranges, bounds, imu, flow, odom, evidence)
         if step in (Step.INIT, Step.UPDATE, Step.REVISED):
             kind = c if step == Step.UPDATE else 0
             it, conv, nis = loc.last if step == Step.UPDATE else (0, True, np.nan)
@@ -387,23 +435,47 @@ def run_online(
     return _estimate(rows, loc.counts)
 
 
+def _feed(loc: OnlineLocator, c: int, b: int, t: float, ranges, bounds, imu, flow, odom, evidence) -> Step:
+    if c == ObsKind.RANGE:
+        s = slice(bounds[b], bounds[b + 1])
+        if evidence is not None:
+            return loc.add_cycle(
+                t,
+                ranges.anchor_id[s],
+                ranges.range_m[s],
+                p_soft=evidence.p_soft[s],
+                p_hard=evidence.p_hard[s],
+            )
+        return loc.add_cycle(t, ranges.anchor_id[s], ranges.range_m[s])
+    if c == ObsKind.IMU:
+        return loc.add_imu(t, imu.ax_mps2[b], imu.ay_mps2[b], imu.yaw_rad[b], imu.wz_radps[b])
+    if c == ObsKind.FLOW:
+        return loc.add_flow(
+            t,
+            flow.integrated_x_rad[b],
+            flow.integrated_y_rad[b],
+            flow.integrated_zgyro_rad[b],
+            flow.distance_m[b],
+            flow.integration_time_s[b],
+            int(flow.quality[b]),
+        )
+    return loc.add_odom(t, odom.speed_mps[b], odom.yaw_rate_radps[b])
+
+
 def _estimate(rows: list[tuple], counts: dict[str, int]) -> Estimate:
     n = len(rows)
     state = np.array([r[1] for r in rows]).reshape(n, N_STATE)
-    col = [
-        np.array([r[k] for r in rows], dtype=d)
-        for k, d in (
-            (0, float),
-            (2, float),
-            (3, float),
-            (4, float),
-            (5, np.int64),
-            (6, np.int64),
-            (7, bool),
-            (8, float),
-        )
-    ]
-    t, cxx, cxy, cyy, code, it, conv, nis = col
+    kinds = (
+        (0, float),
+        (2, float),
+        (3, float),
+        (4, float),
+        (5, np.int64),
+        (6, np.int64),
+        (7, bool),
+        (8, float),
+    )
+    t, cxx, cxy, cyy, code, it, conv, nis = (np.array([r[k] for r in rows], dtype=d) for k, d in kinds)
     return Estimate(
         t,
         state[:, 0].copy(),

@@ -34,12 +34,14 @@ Diagnostics: every range row gets a status (:class:`RangeStatus`) and an effecti
 ``R_l / R_l,eff`` (1 = used as is, 0 = rejected); every update reports how many ranges it rejected
 and down-weighted (weight < :data:`DOWNWEIGHT_LEVEL`).
 
-The base configurations (no strategy) keep the plain kernel and loop untouched.
+The base configurations (no strategy) run the plain IEKF kernel; both go through the one event
+step of :mod:`forktrack.estimation.step`.
 """
 
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -48,23 +50,33 @@ from numba import njit
 
 from forktrack.errors import ForktrackError
 from forktrack.estimation.iekf import (
-    _cost,
-    _ht_w,
-    _joseph,
-    _line_search,
-    _start,
-    _step,
-    iekf_kernel,
-    make_work,
+    Measurement,
+    ht_w,
+    joseph_update,
+    line_search,
+    linearise,
+    map_cost,
+    resolve_model,
+    start_iterate,
 )
-from forktrack.estimation.motion import N_STATE, predict_inplace, wrap_angle
-from forktrack.estimation.observations import obs_cols, obs_eval
+from forktrack.estimation.models.builtin import ObsKind
+from forktrack.estimation.motion import N_STATE, wrap_angle
 
 #: a range whose effective weight is below this counts as down-weighted (IRLS, inflation).
 DOWNWEIGHT_LEVEL = 0.5
 
 IRLS_NONE, IRLS_HUBER, IRLS_CAUCHY = 0, 1, 2
-_IRLS_CODES = {"none": IRLS_NONE, "huber": IRLS_HUBER, "cauchy": IRLS_CAUCHY}
+#: IRLS loss name → kernel code
+IRLS_CODES = {"none": IRLS_NONE, "huber": IRLS_HUBER, "cauchy": IRLS_CAUCHY}
+
+#: parameters of :func:`robust_range_update` as one record (built by :func:`robust_params`)
+RobustParams = namedtuple(
+    "RobustParams",
+    "enabled use_cls use_gate use_loo irls_mode gate_thr loo_thr loo_min irls_k hard_p soft_scale hard_scale "
+    "reopen",
+)
+#: scratch arrays of :func:`robust_range_update`
+RobustScratch = namedtuple("RobustScratch", "idx ys vs auxs v_nom wts r_eff nu2 xs Ps Pi")
 
 
 class RangeStatus(IntEnum):
@@ -91,8 +103,8 @@ class RobustStrategy:
     truth_oracle: bool = False  #: campaign feeds the truth link classes as evidence (oracle)
 
     def __post_init__(self) -> None:
-        if self.irls not in _IRLS_CODES:
-            raise ForktrackError(f"irls must be one of {tuple(_IRLS_CODES)}, got {self.irls!r}", field="irls")
+        if self.irls not in IRLS_CODES:
+            raise ForktrackError(f"irls must be one of {tuple(IRLS_CODES)}, got {self.irls!r}", field="irls")
 
 
 #: strategy name → blocks. Tokens may be combined: ``uwb+gate+cauchy``.
@@ -210,14 +222,41 @@ class LinkEvidence:
 
 # ---------------------------------------------------------------- numba kernels
 
+RANGE_CODE = int(ObsKind.RANGE)
+#: RangeStatus codes inside the kernels
+ST_USED, ST_GATE, ST_LOO, ST_CLASSIFIER = 0, 1, 2, 3
+
+
+def robust_params(strategy: RobustStrategy | None, rc: RobustConfig, use_cls: bool) -> RobustParams:
+    """The kernel record of a strategy (``enabled`` False for the plain configurations)."""
+    if strategy is None:
+        return RobustParams(False, False, False, False, IRLS_NONE, 0.0, 0.0, 3, 1.0, 1.0, 1.0, 1.0, 1)
+    gate_thr, loo_thr = rc.thresholds()
+    kc = rc.huber_k if strategy.irls == "huber" else rc.cauchy_c
+    return RobustParams(
+        True,
+        bool(use_cls),
+        strategy.gate,
+        strategy.loo,
+        IRLS_CODES[strategy.irls],
+        gate_thr,
+        loo_thr,
+        int(rc.loo_min_ranges),
+        float(kc),
+        float(rc.hard_reject_probability),
+        float(rc.soft_var_scale),
+        float(rc.hard_var_scale),
+        int(rc.reopen_cycles),
+    )
+
 
 @njit(cache=True, error_model="numpy", inline="always")
 def irls_weight(mode, e, k):
-    """IRLS weight ψ(e)/e of a standardised residual e: Huber (mode 1) or Cauchy (mode 2)."""
-    if mode == 1:
+    """IRLS weight ψ(e)/e of a standardised residual e: Huber or Cauchy (IRLS_* codes)."""
+    if mode == IRLS_HUBER:
         a = abs(e)
         return 1.0 if a <= k else k / a
-    if mode == 2:
+    if mode == IRLS_CAUCHY:
         q = e / k
         return 1.0 / (1.0 + q * q)
     return 1.0
@@ -226,16 +265,16 @@ def irls_weight(mode, e, k):
 @njit(cache=True, error_model="numpy", inline="always")
 def irls_rho2(mode, e, k):
     """2ρ(e): the robust loss of a standardised residual (e² for least squares)."""
-    if mode == 1:
+    if mode == IRLS_HUBER:
         a = abs(e)
         return e * e if a <= k else 2.0 * k * a - k * k
-    if mode == 2:
+    if mode == IRLS_CAUCHY:
         return k * k * math.log1p((e / k) * (e / k))
     return e * e
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _reweight(mode, kc, y, h, var, m, r_eff, wts):
+def reweight(mode, kc, y, h, var, m, r_eff, wts):
     for j in range(m):
         e = (y[j] - h[j]) / math.sqrt(var[j])
         w = irls_weight(mode, e, kc)
@@ -246,7 +285,7 @@ def _reweight(mode, kc, y, h, var, m, r_eff, wts):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _robust_cost(mode, kc, y, h, var, m, g, xn, xp):
+def robust_cost(mode, kc, y, h, var, m, g, xn, xp):
     c = 0.0
     for j in range(m):
         c += irls_rho2(mode, (y[j] - h[j]) / math.sqrt(var[j]), kc)
@@ -256,29 +295,31 @@ def _robust_cost(mode, kc, y, h, var, m, g, xn, xp):
 
 
 @njit(cache=True, error_model="numpy")
-def irls_range_kernel(xp, P, y, var, m, anchors, rows, tag_z, lever, lin_H, max_iter, tol, mode, kc,
-                      x_out, P_out, nu_out, w_out, r_eff, work):  # fmt: skip
-    """IEKF update of ranges with IRLS weights (Huber mode 1, Cauchy mode 2, plain 0).
+def irls_range_kernel(mdl, xp, P, meas, settings, mode, kc, x_out, P_out, nu_out, w_out, r_eff, work):
+    """IEKF update of ranges (``meas``, model ``mdl``) with IRLS weights (IRLS_HUBER, IRLS_CAUCHY,
+    or IRLS_NONE: plain).
 
     Returns ``(iterations, converged, nis, cost)``: NIS at the prior with the nominal variances,
-    ``cost`` the final Γ (plain) or Γ_ρ (IRLS). ``w_out`` receives the final weights. Mode 0 gives
-    exactly :func:`~forktrack.estimation.iekf.iekf_kernel`'s result. IRLS starts from the plain
-    (least-squares) solution, not from the prior, so a prior far off does not make every range an
-    outlier of the redescending Cauchy loss."""
-    h, H, hn, Hn, HP, S, L, w, g, gn, xc, xn, htw, K, A, B, cols = work
-    nc = obs_cols(0, cols)
-    obs_eval(0, xp, m, anchors, rows, tag_z, lever, 1.0, lin_H, h, H)
+    ``cost`` the final Γ (plain) or Γ_ρ (IRLS). ``w_out`` receives the final weights. IRLS_NONE
+    gives exactly :func:`~forktrack.estimation.iekf.iekf_kernel`'s result. IRLS starts from the
+    plain (least-squares) solution, not from the prior, so a prior far off does not make every
+    range an outlier of the redescending Cauchy loss."""
+    y, var, aux, m = meas.y, meas.var, meas.aux, meas.m
+    max_iter, tol = settings.max_iter, settings.tol
+    h, H, hn, Hn, g, gn, xc, xn = work.h, work.H, work.hn, work.Hn, work.g, work.gn, work.xc, work.xn
+    cols, nc = mdl.cols, mdl.nc
+    mdl.fn(xp, m, aux, mdl.consts, h, H)
     for j in range(m):
         r_eff[j] = var[j]
         w_out[j] = 1.0
-    gam = _start(0, xp, y, var, m, h, g, xc, nu_out)
+    gam = start_iterate(mdl, xp, y, var, m, h, g, xc, nu_out)
     nis = np.nan
     rob = gam
     # phase 0: the plain IEKF (weights 1) to its minimum; phase 1 (IRLS modes): reweight from there
     phase = 0
     it, converged, last_in_n = 0, False, False
     while it < max_iter:
-        if not _step(0, y, h, H, cols, nc, P, r_eff, m, g, HP, S, L, w):
+        if not linearise(mdl, y, h, H, P, r_eff, m, g, work.HP, work.S, work.L, work.w):
             it = 0
             break
         it += 1
@@ -286,21 +327,20 @@ def irls_range_kernel(xp, P, y, var, m, anchors, rows, tag_z, lever, lin_H, max_
         if it == 1:
             nis = 0.0
             for j in range(m):
-                nis += nu_out[j] * w[j]
+                nis += nu_out[j] * work.w[j]
         done = gam <= 1e-300
         if not done:
-            _ht_w(H, cols, nc, w, m, htw)
-            accepted, gam_n = _line_search(0, y, xp, P, r_eff, m, g, htw, gam, tol, anchors, rows, tag_z,
-                                           lever, 1.0, lin_H, gn, xn, hn, Hn)  # fmt: skip
+            ht_w(H, cols, nc, work.w, m, work.htw)
+            accepted, gam_n = line_search(mdl, y, aux, xp, P, r_eff, m, g, work.htw, gam, tol, gn, xn, hn, Hn)
             if accepted:
                 g, gn, xc, xn, h, hn, H, Hn = gn, g, xn, xc, hn, h, Hn, H
                 last_in_n = True
                 if phase == 1:
-                    rob_n = _robust_cost(mode, kc, y, h, var, m, g, xc, xp)
+                    rob_n = robust_cost(mode, kc, y, h, var, m, g, xc, xp)
                     rel = (rob - rob_n) / rob if rob > 0.0 else 0.0
                     rob = rob_n
-                    _reweight(mode, kc, y, h, var, m, r_eff, w_out)
-                    gam = _cost(0, y, h, r_eff, m, g, xc, xp)
+                    reweight(mode, kc, y, h, var, m, r_eff, w_out)
+                    gam = map_cost(mdl, y, h, r_eff, m, g, xc, xp)
                 else:
                     rel = (gam - gam_n) / gam
                     gam = gam_n
@@ -309,11 +349,11 @@ def irls_range_kernel(xp, P, y, var, m, anchors, rows, tag_z, lever, lin_H, max_
             else:
                 done = True
         if done:
-            if mode != 0 and phase == 0:
+            if mode != IRLS_NONE and phase == 0:
                 phase = 1  # start IRLS at the least-squares solution (h, H are at xc)
-                _reweight(mode, kc, y, h, var, m, r_eff, w_out)
-                gam = _cost(0, y, h, r_eff, m, g, xc, xp)
-                rob = _robust_cost(mode, kc, y, h, var, m, g, xc, xp)
+                reweight(mode, kc, y, h, var, m, r_eff, w_out)
+                gam = map_cost(mdl, y, h, r_eff, m, g, xc, xp)
+                rob = robust_cost(mode, kc, y, h, var, m, g, xc, xp)
                 continue
             converged = True
             break
@@ -321,83 +361,94 @@ def irls_range_kernel(xp, P, y, var, m, anchors, rows, tag_z, lever, lin_H, max_
         x_out[:] = xp
         P_out[:, :] = P
         return 0, False, nis, rob
-    if mode != 0:
+    if mode != IRLS_NONE:
         # covariance at the final iterate with the final weights (h, H are at xc)
-        if not _step(0, y, h, H, cols, nc, P, r_eff, m, g, HP, S, L, w):
+        if not linearise(mdl, y, h, H, P, r_eff, m, g, work.HP, work.S, work.L, work.w):
             x_out[:] = xp
             P_out[:, :] = P
             return 0, False, nis, rob
-        _joseph(P, H, cols, nc, HP, L, r_eff, m, K, A, B, P_out)
+        joseph_update(P, H, cols, nc, work.HP, work.L, r_eff, m, work.K, work.A, work.B, P_out)
     else:
-        _joseph(P, Hn if last_in_n else H, cols, nc, HP, L, r_eff, m, K, A, B, P_out)
+        joseph_update(
+            P, Hn if last_in_n else H, cols, nc, work.HP, work.L, r_eff, m, work.K, work.A, work.B, P_out
+        )
     x_out[:] = xc
     x_out[6] = wrap_angle(x_out[6])
     return it, converged, nis, rob
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _gather(idx, k, rng, var, rows, ys, vs, rs):
+def gather(idx, k, skip, meas, var, sc):
+    """Components idx[:k] (except position ``skip``) of ``meas`` with variances ``var`` into the
+    scratch; returns their :class:`Measurement`."""
+    q = 0
     for j in range(k):
-        ys[j] = rng[idx[j]]
-        vs[j] = var[idx[j]]
-        rs[j] = rows[idx[j]]
+        if j == skip:
+            continue
+        i = idx[j]
+        sc.ys[q] = meas.y[i]
+        sc.vs[q] = var[i]
+        for c in range(meas.aux.shape[1]):
+            sc.auxs[q, c] = meas.aux[i, c]
+        q += 1
+    return Measurement(sc.ys, sc.vs, sc.auxs, q)
 
 
 @njit(cache=True, error_model="numpy")
-def robust_range_update(xp, P, rng, var, rows, m, anchors, tag_z, lever, lin_H, max_iter, tol, p_soft, p_hard,
-                        use_cls, use_gate, use_loo, mode, params, force_open, x_out, P_out, nu, status,
-                        weight, scratch, work):  # fmt: skip
-    """One robust UWB update over the m ranges of a cycle (classifier → gate → LOO → IRLS).
-
-    ``params`` = (gate threshold, LOO threshold, LOO min ranges, IRLS constant, hard-reject
-    probability, soft variance factor, hard variance factor). Writes per-range ``status``
-    (:class:`RangeStatus` codes) and ``weight`` (R/R_eff).
+def robust_range_update(
+    mdl, xp, P, meas, settings, p_soft, p_hard, rp, force_open, x_out, P_out, nu, status, weight, sc, work
+):
+    """One robust UWB update over the m ranges of ``meas`` (classifier → gate → LOO → IRLS) with
+    the :class:`RobustParams` ``rp``. Writes per-range ``status`` (ST_* = RangeStatus codes) and
+    ``weight`` (R/R_eff).
 
     ``force_open``: the prior is taken as lost (see ``RobustConfig.reopen_cycles``): P⁻ is inflated
     and the plain update used. Returns ``(iterations, converged, nis, n_fail)`` with n_fail the
     ranges (not rejected by the classifier) that fail the χ² gate at the prior — whether or not the
     strategy applies the gate (the lost-track monitor); iterations 0 with every range rejected."""
-    idx, ys, vs, rs, v_nom, wts, r_eff, nu2, xs, Ps, Pi = scratch
-    gate_thr, loo_thr, loo_min, kc, hard_p, soft_s, hard_s = (
-        params[0], params[1], int(params[2]), params[3], params[4], params[5], params[6])  # fmt: skip
-    h, H = work[0], work[1]
+    m = meas.m
+    rng, var = meas.y, meas.var
+    mode = rp.irls_mode
+    kc = rp.irls_k
+    v_nom = sc.v_nom
     for j in range(m):
-        status[j] = 0
+        status[j] = ST_USED
         weight[j] = 1.0
         v_nom[j] = var[j]
     # 1. classifier evidence
-    if use_cls:
+    if rp.use_cls:
         for j in range(m):
             ph = p_hard[j]
             ps = p_soft[j]
-            if ph >= hard_p:
-                status[j] = 3
+            if ph >= rp.hard_p:
+                status[j] = ST_CLASSIFIER
                 weight[j] = 0.0
             elif ph == ph and ps == ps:
-                f = 1.0 + ps * (soft_s - 1.0) + ph * (hard_s - 1.0)
+                f = 1.0 + ps * (rp.soft_scale - 1.0) + ph * (rp.hard_scale - 1.0)
                 v_nom[j] = var[j] * f
                 weight[j] = 1.0 / f
     # 2. χ² gate per range at the prior. Always evaluated: the count of failing ranges is the
     # lost-track monitor; applied only by strategies with the gate and while the prior is not lost
     n_gated = 0
-    if True:
-        obs_eval(0, xp, m, anchors, rows, tag_z, lever, 1.0, lin_H, h, H)
-        for j in range(m):
-            if status[j] != 0:
-                continue
-            s = v_nom[j]
-            for a in range(2):
-                for b in range(2):
-                    s += H[j, a] * P[a, b] * H[j, b]
-            v = rng[j] - h[j]
-            if v * v / s > gate_thr:
-                n_gated += 1
-                if use_gate and not force_open:
-                    status[j] = 1
-                    weight[j] = 0.0
+    h, H = work.h, work.H
+    mdl.fn(xp, m, meas.aux, mdl.consts, h, H)
+    for j in range(m):
+        if status[j] != ST_USED:
+            continue
+        s = v_nom[j]
+        for a in range(2):
+            for b in range(2):
+                s += H[j, a] * P[mdl.cols[a], mdl.cols[b]] * H[j, b]
+        v = rng[j] - h[j]
+        if v * v / s > rp.gate_thr:
+            n_gated += 1
+            if rp.use_gate and not force_open:
+                status[j] = ST_GATE
+                weight[j] = 0.0
+    idx = sc.idx
     k = 0
     for j in range(m):
-        if status[j] == 0:
+        if status[j] == ST_USED:
             idx[k] = j
             k += 1
     if k == 0:
@@ -407,10 +458,12 @@ def robust_range_update(xp, P, rng, var, rows, m, anchors, tag_z, lever, lin_H, 
     Pu = P
     if force_open:
         # the prior is lost: inflate the position block of P⁻ to the innovations' size; no gate, no IRLS
-        _gather(idx, k, rng, v_nom, rows, ys, vs, rs)
-        res = irls_range_kernel(xp, P, ys, vs, k, anchors, rs, tag_z, lever, lin_H, max_iter, tol, 0, kc,
-                                xs, Ps, nu2, wts, r_eff, work)  # fmt: skip
+        sub = gather(idx, k, -1, meas, v_nom, sc)
+        res = irls_range_kernel(
+            mdl, xp, P, sub, settings, IRLS_NONE, kc, sc.xs, sc.Ps, sc.nu2, sc.wts, sc.r_eff, work
+        )
         alpha = res[2] / k if res[2] == res[2] else 1.0
+        Pi = sc.Pi
         Pi[:, :] = P
         if alpha > 1.0:  # P⁻ ← D P⁻ D, D = diag(√α, √α, 1, …): position σ × √α, correlations kept
             d = math.sqrt(alpha)
@@ -418,111 +471,92 @@ def robust_range_update(xp, P, rng, var, rows, m, anchors, tag_z, lever, lin_H, 
                 for b in range(N_STATE):
                     Pi[a, b] = P[a, b] * (d if a < 2 else 1.0) * (d if b < 2 else 1.0)
         Pu = Pi
-        mode = 0
+        mode = IRLS_NONE
     # 3. leave one out
-    if use_loo and k >= loo_min:
-        _gather(idx, k, rng, v_nom, rows, ys, vs, rs)
-        res = irls_range_kernel(xp, Pu, ys, vs, k, anchors, rs, tag_z, lever, lin_H, max_iter, tol, 0, kc,
-                                xs, Ps, nu2, wts, r_eff, work)  # fmt: skip
+    if rp.use_loo and k >= rp.loo_min:
+        sub = gather(idx, k, -1, meas, v_nom, sc)
+        res = irls_range_kernel(
+            mdl, xp, Pu, sub, settings, IRLS_NONE, kc, sc.xs, sc.Ps, sc.nu2, sc.wts, sc.r_eff, work
+        )
         if res[0] > 0:
             full = res[3]
             best, best_l = -1.0, -1
             for l_out in range(k):
-                q = 0
-                for j in range(k):
-                    if j != l_out:
-                        ys[q] = rng[idx[j]]
-                        vs[q] = v_nom[idx[j]]
-                        rs[q] = rows[idx[j]]
-                        q += 1
-                r2 = irls_range_kernel(xp, Pu, ys, vs, k - 1, anchors, rs, tag_z, lever, lin_H, max_iter, tol,
-                                       0, kc, xs, Ps, nu2, wts, r_eff, work)  # fmt: skip
+                sub = gather(idx, k, l_out, meas, v_nom, sc)
+                r2 = irls_range_kernel(
+                    mdl, xp, Pu, sub, settings, IRLS_NONE, kc, sc.xs, sc.Ps, sc.nu2, sc.wts, sc.r_eff, work
+                )
                 if r2[0] > 0 and full - r2[3] > best:
                     best = full - r2[3]
                     best_l = l_out
-            if best_l >= 0 and best > loo_thr:
+            if best_l >= 0 and best > rp.loo_thr:
                 j = idx[best_l]
-                status[j] = 2
+                status[j] = ST_LOO
                 weight[j] = 0.0
                 for q in range(best_l, k - 1):
                     idx[q] = idx[q + 1]
                 k -= 1
-    # 4. final update (IRLS if mode != 0)
-    _gather(idx, k, rng, v_nom, rows, ys, vs, rs)
-    it, conv, nis, _ = irls_range_kernel(xp, Pu, ys, vs, k, anchors, rs, tag_z, lever, lin_H, max_iter, tol,
-                                         mode, kc, x_out, P_out, nu2, wts, r_eff, work)  # fmt: skip
+    # 4. final update (IRLS unless IRLS_NONE)
+    sub = gather(idx, k, -1, meas, v_nom, sc)
+    it, conv, nis, _ = irls_range_kernel(
+        mdl, xp, Pu, sub, settings, mode, kc, x_out, P_out, sc.nu2, sc.wts, sc.r_eff, work
+    )
     for q in range(k):
         j = idx[q]
-        weight[j] = var[j] / r_eff[q]
-        nu[j] = nu2[q]
+        weight[j] = var[j] / sc.r_eff[q]
+        nu[j] = sc.nu2[q]
     return it, conv, nis, n_gated
 
 
 @njit(cache=True)
-def make_scratch(max_m):
-    """Work arrays of :func:`robust_range_update`."""
-    return (np.zeros(max_m, np.int64), np.zeros(max_m), np.zeros(max_m), np.zeros(max_m, np.int64),
-            np.zeros(max_m), np.zeros(max_m), np.zeros(max_m), np.zeros(max_m), np.zeros(N_STATE),
-            np.zeros((N_STATE, N_STATE)), np.zeros((N_STATE, N_STATE)))  # fmt: skip
+def make_scratch(max_m, aux_width):
+    """:class:`RobustScratch` arrays of :func:`robust_range_update`."""
+    return RobustScratch(
+        np.zeros(max_m, np.int64),
+        np.zeros(max_m),
+        np.zeros(max_m),
+        np.zeros((max_m, aux_width)),
+        np.zeros(max_m),
+        np.zeros(max_m),
+        np.zeros(max_m),
+        np.zeros(max_m),
+        np.zeros(N_STATE),
+        np.zeros((N_STATE, N_STATE)),
+        np.zeros((N_STATE, N_STATE)),
+    )
 
 
 @njit(cache=True, error_model="numpy")
-def run_events_robust(x, P, t, codes, idx, ev_t, bounds, rows, rng, var, p_soft, p_hard, anchors, imu_y,
-                      imu_var, flow_y, flow_dt, flow_var, tag_z, lever, q_lin, q_ang, max_iter, tol, max_m,
-                      use_cls, use_gate, use_loo, mode, params, reopen, out_state, out_cov, out_t, out_code,
-                      out_it, out_conv, out_nis, out_rej, out_down, status, weight):  # fmt: skip
-    """:func:`forktrack.estimation.locator._run_events` with :func:`robust_range_update` for UWB
-    batches; also writes per-range ``status``/``weight`` and per-update rejected / down-weighted
-    counts."""
-    work = make_work(max_m)
-    scratch = make_scratch(max_m)
-    xo = np.zeros(N_STATE)
-    Po = np.zeros((N_STATE, N_STATE))
-    nu = np.zeros(max_m)
-    lin = np.zeros((1, N_STATE))
-    bad_streak = 0
-    for e in range(codes.shape[0]):
-        dt = ev_t[e] - t
-        if dt > 0.0:
-            predict_inplace(x, P, dt, q_lin, q_ang)
-            t = ev_t[e]
-        c = codes[e]
-        b = idx[e]
-        r = e + 1
-        if c == 0:
-            s = bounds[b]
-            m = bounds[b + 1] - s
-            it, conv, nis, nbad = robust_range_update(
-                x, P, rng[s : s + m], var[s : s + m], rows[s : s + m], m, anchors, tag_z, lever, lin,
-                max_iter, tol, p_soft[s : s + m], p_hard[s : s + m], use_cls, use_gate, use_loo, mode, params,
-                bad_streak >= reopen, xo, Po, nu, status[s : s + m], weight[s : s + m], scratch, work,
-            )  # fmt: skip
-            nrej = 0
-            ndown = 0
-            for j in range(s, s + m):
-                if status[j] != 0:
-                    nrej += 1
-                elif weight[j] < DOWNWEIGHT_LEVEL:
-                    ndown += 1
-            if 2 * nbad >= m and nbad > 0:
-                bad_streak += 1
-            else:
-                bad_streak = 0
-            out_rej[r] = nrej
-            out_down[r] = ndown
-            res = (it, conv, nis)
-        elif c == 1:
-            res = iekf_kernel(x, P, imu_y[b], imu_var, 4, 1, anchors, rows, tag_z, lever, 1.0, lin,
-                              max_iter, tol, xo, Po, nu, work)  # fmt: skip
-        else:
-            res = iekf_kernel(x, P, flow_y[b], flow_var, 3, 2, anchors, rows, tag_z, lever, flow_dt[b], lin,
-                              max_iter, tol, xo, Po, nu, work)  # fmt: skip
-        x[:] = xo
-        P[:, :] = Po
-        out_state[r, :] = x
-        out_cov[r, 0] = P[0, 0]
-        out_cov[r, 1] = P[0, 1]
-        out_cov[r, 2] = P[1, 1]
-        out_t[r] = t
-        out_code[r] = c
-        out_it[r], out_conv[r], out_nis[r] = res
+def robust_range_update_coded(
+    table,
+    consts,
+    xp,
+    P,
+    meas,
+    settings,
+    p_soft,
+    p_hard,
+    rp,
+    force_open,
+    x_out,
+    P_out,
+    nu,
+    status,
+    weight,
+    sc,
+    work,
+):
+    """:func:`robust_range_update` with the registry's range model (Python callers, tests)."""
+    mdl = resolve_model(table, RANGE_CODE, consts)
+    return robust_range_update(
+        mdl, xp, P, meas, settings, p_soft, p_hard, rp, force_open, x_out, P_out, nu, status, weight, sc, work
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def irls_range_kernel_coded(
+    table, consts, xp, P, meas, settings, mode, kc, x_out, P_out, nu_out, w_out, r_eff, work
+):
+    """:func:`irls_range_kernel` with the registry's range model (Python callers, tests)."""
+    mdl = resolve_model(table, RANGE_CODE, consts)
+    return irls_range_kernel(mdl, xp, P, meas, settings, mode, kc, x_out, P_out, nu_out, w_out, r_eff, work)

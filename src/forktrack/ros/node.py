@@ -46,7 +46,7 @@ import threading
 import time
 
 from forktrack.errors import ForktrackError
-from forktrack.estimation.locator import SENSOR_CONFIGS
+from forktrack.estimation.config import SENSOR_CONFIGS
 from forktrack.io import ros_msgs as rm
 from forktrack.ros.pipeline import INPUT_TYPES, Pipeline, Settings, warm_up
 
@@ -76,7 +76,12 @@ def build_parser() -> argparse.ArgumentParser:
         description=__doc__.splitlines()[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--config", choices=list(SENSOR_CONFIGS), help="sensor configuration (default uwb)")
+    p.add_argument(
+        "--config",
+        help="locator configuration (default uwb): "
+        f"{', '.join(c for c in SENSOR_CONFIGS if 'odom' not in c)}, "
+        "each optionally +<strategy> (e.g. uwb+imu+flow+nlos)",
+    )
     p.add_argument("--tag-id", type=int, help="UWB tag id: topic names, and only its ranges are used")
     p.add_argument("--tag-z", type=float, help="tag height z̄ [m] (default: /forktrack/meta, else 1.5)")
     p.add_argument("--flow-lever-arm", type=float, nargs=2, metavar=("X", "Y"), help="flow camera, body [m]")

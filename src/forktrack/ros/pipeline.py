@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from forktrack.errors import DataError, ForktrackError
-from forktrack.estimation.locator import SENSOR_CONFIGS, LocatorConfig
+from forktrack.estimation.config import LocatorConfig, parse_config
 from forktrack.estimation.online import OnlineLocator, Step
 from forktrack.io import ros_msgs as rm
 from forktrack.io.rosbag_read import decode
@@ -53,7 +53,7 @@ _MSGTYPE = {"uwb": rm.RANGING, "imu": rm.IMU, "flow": rm.FLOW}
 class Settings:
     """Node options (CLI > ROS private params > the bag's meta > these defaults)."""
 
-    config: str = "uwb"  #: sensor configuration (SENSOR_CONFIGS)
+    config: str = "uwb"  #: locator configuration, robust ones included (parse_config)
     tag_id: int | None = None  #: keep only ranges of this tagId (None: all); also names the topics
     tag_z_m: float | None = None  #: UWB tag height z̄ [m] (None: meta, else LocatorConfig's 1.5)
     flow_lever_arm_m: tuple[float, float] | None = None  #: flow camera position, body frame [m]
@@ -82,17 +82,21 @@ class Settings:
                 out[kind] = [rm.DEFAULT_TOPICS[kind]]
         if self.anchors_csv:
             out.pop("anchors")
-        sensors = SENSOR_CONFIGS[self.config]
+        sensors = parse_config(self.config)[0]
         for kind in ("imu", "flow"):
             if kind not in sensors:
                 out.pop(kind)
         return out
 
     def validate(self) -> None:
-        if self.config not in SENSOR_CONFIGS:
-            raise ForktrackError(
-                f"unknown configuration {self.config!r}; known: {', '.join(SENSOR_CONFIGS)}", field="--config"
-            )
+        try:
+            sensors, strategy = parse_config(self.config)
+        except ForktrackError as exc:
+            raise ForktrackError(exc.reason, field="--config") from None
+        if strategy is not None and strategy.evidence_required:
+            raise ForktrackError(f"{self.config!r} needs per-range NLOS evidence", field="--config")
+        if "odom" in sensors:
+            raise ForktrackError("the live node has no odometry input yet", field="--config")
         for name in ("latency_s", "cycle_timeout_s", "rate_hz", "idle_flush_s", "anchor_wait_s"):
             if not getattr(self, name) >= 0:
                 raise ForktrackError(f"must be >= 0, got {getattr(self, name)}", field=name)

@@ -1,0 +1,119 @@
+"""Locator configurations as data: which sensors, which robust strategy, which noise levels.
+
+A configuration name is ``<sensors>[+<strategy>…]``: ``uwb`` followed by any registered sensor
+tokens (``imu``, ``flow``, ``odom``, or one registered from outside, :mod:`.models.registry`),
+each at most once, then robust-strategy tokens (:data:`~forktrack.estimation.robust.ROBUST_STRATEGIES`,
+combinable: ``uwb+gate+cauchy``). :func:`parse_config` is the one parser; :data:`SENSOR_CONFIGS`
+lists the documented sensor sets (campaign defaults, CLI help). :class:`LocatorConfig` holds
+every numeric parameter (defaults and their reasons in docs/fidelity.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from forktrack.errors import ForktrackError
+from forktrack.estimation.models import registry
+from forktrack.estimation.robust import ROBUST_STRATEGIES, RobustConfig, RobustStrategy, combine_strategies
+
+#: documented sensor sets: name → sensors. Sensors: "uwb" (ranges, eq. 4), "imu" (eq. 7),
+#: "flow" (eq. 5), "odom" (wheel speed and yaw rate).
+SENSOR_CONFIGS: dict[str, frozenset[str]] = {
+    name: frozenset(name.split("+"))
+    for name in (
+        "uwb",
+        "uwb+imu",
+        "uwb+imu+flow",
+        "uwb+flow",
+        "uwb+odom",
+        "uwb+imu+odom",
+        "uwb+odom+flow",
+        "uwb+imu+odom+flow",
+    )
+}
+
+
+def parse_config(name: str) -> tuple[frozenset[str], RobustStrategy | None]:
+    """``uwb[+<sensor>…][+<strategy>…]`` → (sensors, robust strategy or None)."""
+    tokens = str(name).split("+")
+    known = registry.sensor_names()
+    n = 0
+    while n < len(tokens) and tokens[n] in known:
+        n += 1
+    sensors = tokens[:n]
+    if not sensors or sensors[0] != "uwb" or len(set(sensors)) != len(sensors):
+        raise ForktrackError(
+            f"unknown sensor configuration {name!r}; known: {', '.join(SENSOR_CONFIGS)} "
+            f"(uwb first, then any of {', '.join(s for s in known if s != 'uwb')} once each), "
+            f"each optionally followed by +<strategy> ({', '.join(ROBUST_STRATEGIES)})",
+            field="config",
+        )
+    rest = tokens[n:]
+    return frozenset(sensors), (combine_strategies(rest) if rest else None)
+
+
+def config_names(strategies: tuple[str, ...] = tuple(ROBUST_STRATEGIES)) -> list[str]:
+    """Every documented sensor configuration, alone and with each named robust strategy."""
+    return [s if not r else f"{s}+{r}" for s in SENSOR_CONFIGS for r in ("", *strategies)]
+
+
+_POSITIVE = (
+    "range_sigma_m",
+    "imu_accel_sigma_mps2",
+    "imu_yaw_sigma_rad",
+    "imu_gyro_sigma_radps",
+    "flow_velocity_sigma_mps",
+    "flow_yaw_rate_sigma_radps",
+    "odom_speed_sigma_mps",
+    "odom_yaw_rate_sigma_radps",
+    "init_velocity_sigma_mps",
+    "init_accel_sigma_mps2",
+    "init_yaw_rate_sigma_radps",
+    "range_bias_sigma_m",
+)
+
+
+@dataclass(frozen=True)
+class LocatorConfig:
+    """Noise levels and options of the locator (defaults and their reasons in docs/fidelity.md)."""
+
+    jerk_sigma: float = 0.1  #: √ of the white-jerk spectral density [m/s^2.5]; paper's "max jolt"
+    yaw_accel_density: float = 0.5  #: white angular-acceleration spectral density [rad²/s³]
+    range_sigma_m: float = 0.1  #: σ of a range [m] (per-row σ may be passed to run_locator)
+    tag_z_m: float = 1.5  #: UWB tag height z̄ [m]
+    imu_accel_sigma_mps2: float = 0.5  #: σ of body specific force x/y [m/s²]: white 0.017 + an
+    #: unestimated bias of ~0.1 (Gazebo default) that is correlated in time, hence inflated
+    imu_yaw_sigma_rad: float = 0.01  #: σ of the IMU yaw output [rad]
+    imu_gyro_sigma_radps: float = 2e-3  #: σ of gyro z [rad/s]
+    flow_lever_arm_m: tuple[float, float] = (0.0, 1.0)  #: flow camera position, body frame [m]
+    flow_velocity_sigma_mps: float = 0.02  #: σ of the flow camera's mean body velocity [m/s]
+    #: (the simulated PX4Flow: 1e-3 rad · h / Δt · 255/q ≈ 0.013 m/s at h 0.5 m, 20 Hz, q 200)
+    flow_yaw_rate_sigma_radps: float = 0.01  #: σ of integrated_zgyro / Δt [rad/s]
+    flow_min_quality: int = 1  #: flow rows with quality below this are skipped (0 = failed)
+    odom_speed_sigma_mps: float = 0.05  #: σ of the odometry forward speed [m/s] (encoder noise
+    #: plus a few % scale error at forklift speeds ≤ 2 m/s)
+    odom_yaw_rate_sigma_radps: float = 0.02  #: σ of the odometry yaw rate [rad/s]
+    init_velocity_sigma_mps: float = 2.0  #: initial σ of vx, vy [m/s]
+    init_accel_sigma_mps2: float = 1.0  #: initial σ of ax, ay [m/s²]
+    init_yaw_rate_sigma_radps: float = 0.5  #: initial σ of ω [rad/s]
+    range_bias_sigma_m: float = 0.3  #: prior σ of the common range offset b [m] (estimate_range_bias)
+    range_bias_rw_density: float = 1e-4  #: random-walk spectral density of b [m²/s]
+    max_iter: int = 50  #: IEKF iteration limit (paper §5)
+    tol: float = 1e-4  #: IEKF stop: relative decrease of Γ (paper §5 "minimum cost goal")
+    unknown_anchor: str = "error"  #: "error" (DataError) or "skip" (drop and count)
+    #: parameters of the robust strategies (docs/nlos.md)
+    robust: RobustConfig = field(default_factory=RobustConfig)
+
+    def __post_init__(self) -> None:
+        if self.unknown_anchor not in ("error", "skip"):
+            reason = f"must be 'error' or 'skip', got {self.unknown_anchor!r}"
+            raise ForktrackError(reason, field="unknown_anchor")
+        for name in _POSITIVE:
+            if not getattr(self, name) > 0:
+                raise ForktrackError(f"must be > 0, got {getattr(self, name)}", field=name)
+        if not self.range_bias_rw_density >= 0:
+            raise ForktrackError(
+                f"must be >= 0, got {self.range_bias_rw_density}", field="range_bias_rw_density"
+            )
+        if self.max_iter < 1:
+            raise ForktrackError(f"must be >= 1, got {self.max_iter}", field="max_iter")

@@ -1,0 +1,68 @@
+"""Optical-flow model (paper eq. 5): ``h = (R(θ) v + (I − R(ωΔt)) d / Δt, ω)``.
+
+The mean body-frame velocity u [m/s] of the flow camera at lever arm d = (consts[0], consts[1])
+(body frame [m]) over its integration interval Δt = aux[0, 0] [s], and the yaw rate ω [rad/s]. To
+first order ``(I − R(ωΔt)) d / Δt = ω (−d_y, d_x)``, the rigid-body term. Compact H on
+(vx, vy, θ, ω). The measured u comes from the PX4Flow fields (:func:`flow_from_px4`,
+docs/conventions.md). R = diag(σ_v², σ_v², σ_ω²).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from forktrack.estimation.models.base import MODEL_SIG, MeasurementModel
+
+FLOW_DIM = 3
+
+
+@njit(MODEL_SIG, cache=True, error_model="numpy")
+def flow_evaluate(x, m, aux, consts, h, H):
+    flow_dt = aux[0, 0]
+    c = math.cos(x[6])
+    s = math.sin(x[6])
+    vx = x[2]
+    vy = x[3]
+    alpha = x[7] * flow_dt
+    ca = math.cos(alpha)
+    sa = math.sin(alpha)
+    dx = consts[0]
+    dy = consts[1]
+    h[0] = c * vx + s * vy + ((1.0 - ca) * dx - sa * dy) / flow_dt
+    h[1] = -s * vx + c * vy + (sa * dx + (1.0 - ca) * dy) / flow_dt
+    h[2] = x[7]
+    H[0, 0] = c
+    H[0, 1] = s
+    H[0, 2] = -s * vx + c * vy
+    H[0, 3] = sa * dx - ca * dy
+    H[1, 0] = -s
+    H[1, 1] = c
+    H[1, 2] = -c * vx - s * vy
+    H[1, 3] = ca * dx + sa * dy
+    H[2, 0] = 0.0
+    H[2, 1] = 0.0
+    H[2, 2] = 0.0
+    H[2, 3] = 1.0
+
+
+FLOW_MODEL = MeasurementModel("flow", flow_evaluate, cols=(2, 3, 6, 7), dim=FLOW_DIM)
+
+
+def flow_from_px4(
+    integrated_x_rad: np.ndarray,
+    integrated_y_rad: np.ndarray,
+    integrated_zgyro_rad: np.ndarray,
+    distance_m: np.ndarray,
+    integration_time_s: np.ndarray,
+) -> np.ndarray:
+    """PX4Flow fields → measurement rows (n, 3) of (u_x, u_y, ω) (docs/conventions.md):
+    u_x = integrated_y·h/Δt, u_y = −integrated_x·h/Δt, ω = integrated_zgyro/Δt."""
+    dt = np.asarray(integration_time_s, dtype=float)
+    h = np.asarray(distance_m, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.column_stack(
+            [integrated_y_rad * h / dt, -np.asarray(integrated_x_rad) * h / dt, integrated_zgyro_rad / dt]
+        )

@@ -1,0 +1,144 @@
+"""The one compiled event step of the locator, shared by the batch locator
+(:func:`~forktrack.estimation.locator.run_locator`, through :func:`run_events`), every robust
+strategy and the online locator (:class:`~forktrack.estimation.online.OnlineLocator`).
+
+An event is ``(model code, stamp t [s], first component s, m components)`` over a measurement
+table (:class:`MeasTable`: per scalar component y, variance, aux row, NLOS evidence, and the
+range diagnostics it receives). :func:`event_step`:
+
+1. predicts (x, P) to t (x⁻ = F x, P⁻ = F P Fᵀ + Q; nothing for dt ≤ 0);
+2. resolves the event's model from the registry table (compiled function, compact H columns,
+   angle components) with its sensor's constants;
+3. updates with the IEKF (:func:`~forktrack.estimation.iekf.iekf_kernel`) — or, for ranges under
+   a robust strategy (``RobustParams.enabled``), :func:`~forktrack.estimation.robust.robust_range_update`
+   with the lost-track monitor kept in :class:`FilterState` ``bad_streak``.
+
+Records: :class:`FilterSettings` (process noise densities q_lin [m²/s⁵], q_ang [rad²/s³], the
+IEKF stop rule), :class:`FilterState` (x (8,), P (8, 8), t and bad_streak as 1-element arrays so
+the step advances them in place), :class:`Track` (per output row: state, position covariance,
+stamp, model code, iterations, converged, NIS, rejected / down-weighted ranges; the full
+posterior P when ``P_full`` has rows — what the smoother needs).
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+
+import numpy as np
+from numba import njit
+
+from forktrack.estimation.iekf import IekfSettings, Measurement, iekf_kernel, make_work, resolve_model
+from forktrack.estimation.models.builtin import ObsKind
+from forktrack.estimation.motion import N_STATE, predict_inplace
+from forktrack.estimation.robust import DOWNWEIGHT_LEVEL, ST_USED, make_scratch, robust_range_update
+
+__all__ = [
+    "Events",
+    "FilterSettings",
+    "FilterState",
+    "IekfSettings",
+    "MeasTable",
+    "Track",
+    "event_step",
+    "make_step_buffers",
+    "run_events",
+]
+
+RANGE_CODE = int(ObsKind.RANGE)
+
+MeasTable = namedtuple("MeasTable", "y var aux p_soft p_hard status weight")
+Events = namedtuple("Events", "code t start count")
+FilterSettings = namedtuple("FilterSettings", "q_lin q_ang iekf")
+FilterState = namedtuple("FilterState", "x P t bad_streak")
+Track = namedtuple("Track", "state cov t code it conv nis rej down P_full")
+StepBuffers = namedtuple("StepBuffers", "work scratch xo Po nu")
+
+
+@njit(cache=True)
+def make_step_buffers(max_m, aux_width):
+    """Work arrays of :func:`event_step` for events of up to ``max_m`` components."""
+    return StepBuffers(
+        make_work(max_m),
+        make_scratch(max_m, aux_width),
+        np.zeros(N_STATE),
+        np.zeros((N_STATE, N_STATE)),
+        np.zeros(max_m),
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def event_step(table, consts, code, t_ev, s, m, tab, fs, st, rp, buf):
+    """Predict to ``t_ev`` and update with components ``s:s+m`` of ``tab`` (model ``code``).
+
+    Returns ``(iterations, converged, nis, rejected, downweighted)``."""
+    x, P = st.x, st.P
+    dt = t_ev - st.t[0]
+    if dt > 0.0:
+        predict_inplace(x, P, dt, fs.q_lin, fs.q_ang)
+        st.t[0] = t_ev
+    mdl = resolve_model(table, code, consts[code])
+    meas = Measurement(tab.y[s : s + m], tab.var[s : s + m], tab.aux[s : s + m], m)
+    nrej = 0
+    ndown = 0
+    if rp.enabled and code == RANGE_CODE:
+        status = tab.status[s : s + m]
+        weight = tab.weight[s : s + m]
+        it, conv, nis, nbad = robust_range_update(
+            mdl,
+            x,
+            P,
+            meas,
+            fs.iekf,
+            tab.p_soft[s : s + m],
+            tab.p_hard[s : s + m],
+            rp,
+            st.bad_streak[0] >= rp.reopen,
+            buf.xo,
+            buf.Po,
+            buf.nu,
+            status,
+            weight,
+            buf.scratch,
+            buf.work,
+        )
+        for j in range(m):
+            if status[j] != ST_USED:
+                nrej += 1
+            elif weight[j] < DOWNWEIGHT_LEVEL:
+                ndown += 1
+        if 2 * nbad >= m and nbad > 0:
+            st.bad_streak[0] += 1
+        else:
+            st.bad_streak[0] = 0
+    else:
+        it, conv, nis = iekf_kernel(mdl, x, P, meas, fs.iekf, buf.xo, buf.Po, buf.nu, buf.work)
+    x[:] = buf.xo
+    P[:, :] = buf.Po
+    return it, conv, nis, nrej, ndown
+
+
+@njit(cache=True, error_model="numpy")
+def run_events(table, consts, ev, tab, fs, st, rp, track, max_m):
+    """The batch loop: :func:`event_step` for every event, output row e + 1 of ``track``."""
+    buf = make_step_buffers(max_m, tab.aux.shape[1])
+    keep_P = track.P_full.shape[0] > 0
+    for e in range(ev.code.shape[0]):
+        c = ev.code[e]
+        it, conv, nis, nrej, ndown = event_step(
+            table, consts, c, ev.t[e], ev.start[e], ev.count[e], tab, fs, st, rp, buf
+        )
+        r = e + 1
+        x, P = st.x, st.P
+        track.state[r, :] = x
+        track.cov[r, 0] = P[0, 0]
+        track.cov[r, 1] = P[0, 1]
+        track.cov[r, 2] = P[1, 1]
+        track.t[r] = st.t[0]
+        track.code[r] = c
+        track.it[r] = it
+        track.conv[r] = conv
+        track.nis[r] = nis
+        track.rej[r] = nrej
+        track.down[r] = ndown
+        if keep_P:
+            track.P_full[r, :, :] = P
