@@ -233,3 +233,38 @@ def test_campaign_replay_is_the_run_the_campaign_scored(campaign_b, tmp_path, ca
     assert main(["replay", str(campaign_b), "--run", "2", "--out", str(tmp_path / "x.html")]) == 2
     assert "run 2 out of range" in capsys.readouterr().err
     assert not (tmp_path / "x.html").exists()
+
+
+def test_campaign_of_scenario_files_needs_the_file_and_a_choice(tmp_path, capsys):
+    from tests.conftest import BASE_SCENARIO
+
+    files = []
+    for name in ("box-room", "box-room-2"):
+        data = json.loads(json.dumps(BASE_SCENARIO)) | {"name": name}
+        files.append(tmp_path / f"{name}.yaml")
+        files[-1].write_text(json.dumps(data))
+    camp = tmp_path / "camp"
+    argv = [
+        "campaign",
+        *map(str, files),
+        "--runs",
+        "1",
+        "--configs",
+        "uwb",
+        "--workers",
+        "1",
+        "--out",
+        str(camp),
+    ]
+    assert main(argv) == 0
+    capsys.readouterr()
+    out = tmp_path / "r.html"
+    for extra, message in (([], "choose one"), (["--scenario", "box-room"], "give its file as --scenario")):
+        assert main(["replay", str(camp), *extra, "--out", str(out)]) == 2
+        assert message in capsys.readouterr().err and not out.exists()
+    assert main(["replay", str(camp), "--scenario", str(files[1]), "--out", str(out)]) == 0
+    p = page_payload(out)
+    rows = read_csv(camp / "runs.csv")
+    k = rows["scenario"].index("box-room-2")
+    assert p["configs"][0]["mae_m"] == pytest.approx(float(rows["mae_m"][k]), abs=1e-6)
+    assert len(p["walls"]) == 5 and len(p["boxes"]) == 1

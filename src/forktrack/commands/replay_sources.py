@@ -202,6 +202,9 @@ def from_campaign(path: Path, configs: list[str] | None, run: int, scenario: str
     if scenario is None and len(names) > 1:
         raise ForktrackError(f"the campaign has scenarios {', '.join(names)}: choose one", field="--scenario")
     name = scenario or names[0]
+    ref = name  # what load_scenario gets: a built-in name, or the scenario file given as --scenario
+    if name not in summary["scenarios"] and scenario is not None and Path(scenario).is_file():
+        name = load_scenario(scenario, check_route=False).scenario.name
     if name not in summary["scenarios"]:
         raise ForktrackError(f"no scenario {name!r} in the campaign (has {', '.join(names)})",
                              field="--scenario")  # fmt: skip
@@ -210,7 +213,11 @@ def from_campaign(path: Path, configs: list[str] | None, run: int, scenario: str
         raise ForktrackError(f"run {run} out of range: the campaign has runs 0 to {runs - 1}", field="--run")
     configs = configs or list(summary["configs"])
     check_configs(configs)
-    loaded = load_scenario(name)
+    try:
+        loaded = load_scenario(ref)
+    except ForktrackError as exc:
+        reason = f"cannot load the campaign's scenario {name!r} ({exc.reason}); give its file as --scenario"
+        raise ForktrackError(reason, field="--scenario") from None
     sim = simulate_run(loaded, run_seed_sequence(summary["seed"], loaded.name, run))
     bias = summary.get("range_bias_correction", True)
     ranges = correct_range_bias(sim.ranges, sim.profile) if bias else sim.ranges

@@ -146,7 +146,8 @@ def sample_estimate(track: Track, frames: np.ndarray, truth_xy: np.ndarray | Non
         return np.where(have, np.asarray(a, float)[j], np.nan)
 
     x, y = held(track.x_m), held(track.y_m)
-    out = {"name": track.name, "mae_m": track.mae_m, "x": _ints(x, 100), "y": _ints(y, 100)}
+    mae = track.mae_m if track.mae_m is not None and math.isfinite(track.mae_m) else None
+    out = {"name": track.name, "mae_m": mae, "x": _ints(x, 100), "y": _ints(y, 100)}
     if track.cov_xx is not None:
         sx, sy = np.sqrt(np.maximum(held(track.cov_xx), 0)), np.sqrt(np.maximum(held(track.cov_yy), 0))
         with np.errstate(invalid="ignore", divide="ignore"):
