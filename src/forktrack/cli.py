@@ -432,6 +432,42 @@ def nlos_transfer_cmd(
     typer.echo(f"wrote {out}")
 
 
+# --- deployment planning: accuracy maps and anchor placement (issue 12) -------------------------
+@app.command("plan")
+def plan_cmd(
+    scenario: ScenarioArg,
+    out: Annotated[Path, typer.Option("--out", help="Output directory (created).")],
+    cell: Annotated[float, typer.Option("--cell", help="Map cell size [m].")] = 0.25,
+    z: Annotated[float | None, typer.Option("--z", help="Tag height [m]; default: the vehicle's.")] = None,
+    runs: Annotated[
+        int, typer.Option("--runs", help="Replays of the route for bound vs filter (0: none).")
+    ] = 10,
+    seed: Annotated[int | None, typer.Option("--seed", min=0, help="Seed of those replays.")] = None,
+) -> None:
+    """Maps over the floor: anchors per link class, 4th-best anchor, HDOP, CRLB, NLOS-hard bias."""
+    from .commands.plan import plan_to_dir
+
+    doc = plan_to_dir(scenario, out, cell_m=cell, z_m=z, route_runs=runs, seed=seed)
+    s = doc["summary"]
+    crlb, tot = s["maps"]["crlb"], s["maps"]["total_error"]
+    typer.echo(
+        f"{doc['scenario']}: {s['cells']} cells of {s['cell_m']:g} m, "
+        f"covered {100 * s['fraction_covered']:.1f} %, >=3 LOS {100 * s['fraction_los_ge_3']:.1f} %, "
+        f">=4 LOS {100 * s['fraction_los_ge_4']:.1f} %"
+    )
+    typer.echo(
+        f"  CRLB p50/p95 over covered cells {crlb.get('covered_p50')} / {crlb.get('covered_p95')} m, "
+        f"with NLOS bias {tot.get('covered_p50')} / {tot.get('covered_p95')} m; "
+        f"maps in {doc['map_seconds']} s"
+    )
+    if "route" in doc:
+        r = doc["route"]
+        typer.echo(
+            f"  route: filter MAE {r['mae_m']} m over {r['runs']} runs, covered {r['fraction_covered']}"
+        )
+    typer.echo(f"wrote {out}/plan.json, maps.npz and maps/*.png|svg")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the CLI and map errors to one line and an exit status."""
     try:

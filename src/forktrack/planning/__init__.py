@@ -1,0 +1,1 @@
+"""Deployment planning: accuracy maps of an anchor layout and anchor placement (docs/planning.md)."""
