@@ -62,7 +62,7 @@ def test_fewer_than_three_anchors_is_not_covered():
     assert not m.covered[0] and np.isinf(m.crlb_m[0]) and np.isinf(m.total_m[0])
 
 
-def test_nlos_hard_bias_matches_a_weighted_least_squares_solve():
+def test_nlos_hard_bias_matches_an_equal_weight_least_squares_solve():
     anchors = np.array([(6.0, 1.0), (-4.0, 3.0), (1.0, -7.0), (-3.0, -5.0)])
     tag = np.array([0.3, -0.2])
     d = np.hypot(*(tag - anchors).T)
@@ -70,10 +70,9 @@ def test_nlos_hard_bias_matches_a_weighted_least_squares_solve():
     classes = [0, 2, 0, 0]
     prof = const_profile()
     m = cell_maps(links_for(tag, anchors, classes, path=d + beta), prof)
-    sig = np.array([0.05, 0.2, 0.05, 0.05])
 
-    def resid(p):
-        return (np.hypot(*(p - anchors).T) - (d + beta)) / sig
+    def resid(p):  # the locator weighs every range alike (it cannot know the class)
+        return np.hypot(*(p - anchors).T) - (d + beta)
 
     est = least_squares(resid, tag, xtol=1e-14, ftol=1e-14, gtol=1e-14).x
     assert m.bias_m[0] == pytest.approx(np.hypot(*(est - tag)), rel=2e-2)  # linearisation: O(beta^2)

@@ -468,6 +468,48 @@ def plan_cmd(
     typer.echo(f"wrote {out}/plan.json, maps.npz and maps/*.png|svg")
 
 
+@app.command("place")
+def place_cmd(
+    scenario: ScenarioArg,
+    out: Annotated[Path, typer.Option("--out", help="Scenario YAML to write (report, pictures beside it).")],
+    anchors: Annotated[int | None, typer.Option("--anchors", help="Replace the layout by N anchors.")] = None,
+    add: Annotated[int | None, typer.Option("--add", help="Keep the layout and add K anchors.")] = None,
+    mount: Annotated[
+        str, typer.Option("--mount", help="walls, pillars, ceiling, or a candidates CSV (x_m,y_m,z_m).")
+    ] = "walls",
+    height: Annotated[float | None, typer.Option("--height", help="Mounting height [m].")] = None,
+    objective: Annotated[str, typer.Option("--objective", help="p95, coverage4 or mix.")] = "p95",
+    area: Annotated[str, typer.Option("--area", help="Work area: route or floor.")] = "route",
+    cell: Annotated[float, typer.Option("--cell", help="Floor cell of the work area [m].")] = 0.5,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the CMA-ES refinement.")] = 0,
+    validate_runs: Annotated[
+        int, typer.Option("--validate-runs", help="Replays per layout in the validation campaign (0: none).")
+    ] = 20,
+    validate_seed: Annotated[
+        int | None, typer.Option("--validate-seed", min=0, help="Seed of the validation campaign.")
+    ] = None,
+) -> None:
+    """Propose anchor positions (greedy + CMA-ES) and check them with a campaign."""
+    from .commands.place import place_to_file
+
+    rep = place_to_file(
+        scenario, out, anchors=anchors, add=add, mount=mount, height_m=height, objective=objective, area=area,
+        cell_m=cell, seed=seed, validate_runs=validate_runs, validate_seed=validate_seed,
+    )  # fmt: skip
+    o = rep["objective"]
+    typer.echo(
+        f"objective {o['name']} over the {o['area']}: "
+        f"original {o['original']:.4f}, proposed {o['proposed']:.4f}"
+    )
+    if "validation" in rep:
+        v = rep["validation"]
+        typer.echo(
+            f"validation ({v['runs']} runs, uwb, seed {v['seed']}): MAE {v['original']['mae_m']:.3f} m -> "
+            f"{v['proposed']['mae_m']:.3f} m (ratio {v['mae_ratio']:.3f}): {v['verdict']}"
+        )
+    typer.echo(f"wrote {out} and its report")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the CLI and map errors to one line and an exit status."""
     try:

@@ -30,7 +30,8 @@ MAP_SCALES: dict[str, tuple[float, float, str, bool]] = {
     "kth_best_rss": (-95.0, -75.0, "viridis", False),
     "hdop": (1.0, 3.0, "magma_r", False),
     "crlb": (0.0, 0.1, "magma_r", False),
-    "nlos_bias": (0.0, 0.5, "magma_r", False),
+    "bias": (0.0, 0.5, "magma_r", False),
+    "nlos_hard_bias": (0.0, 0.5, "magma_r", False),
     "total_error": (0.0, 0.5, "magma_r", False),
 }
 UNCOVERED_COLOUR = "#d9d9d9"
@@ -60,12 +61,25 @@ def make_map_figure(lm: LayoutMaps, name: str, floor: FloorPlan, title: str = ""
         else:
             norm = Normalize(lo, hi)
         shown = np.where(np.isfinite(values), values, np.nan)
-        img = ax.imshow(shown, origin="lower", extent=lm.grid.extent, cmap=cmap, norm=norm,
-                        interpolation="nearest", zorder=0)  # fmt: skip
+        img = ax.imshow(
+            shown,
+            origin="lower",
+            extent=lm.grid.extent,
+            cmap=cmap,
+            norm=norm,
+            interpolation="nearest",
+            zorder=0,
+        )
         unc = np.where(covered == 0.0, 1.0, np.nan)
         if name not in ("anchors_los", "anchors_nlos_soft", "anchors_nlos_hard", "anchors_usable"):
-            ax.imshow(unc, origin="lower", extent=lm.grid.extent, cmap=matplotlib.colors.ListedColormap(
-                [UNCOVERED_COLOUR]), interpolation="nearest", zorder=0.5)  # fmt: skip
+            ax.imshow(
+                unc,
+                origin="lower",
+                extent=lm.grid.extent,
+                cmap=matplotlib.colors.ListedColormap([UNCOVERED_COLOUR]),
+                interpolation="nearest",
+                zorder=0.5,
+            )
         draw_floorplan(ax, floor)
         ax.set_xlim(xmin, xmax)
         ax.set_ylim(ymin, ymax)
@@ -76,8 +90,14 @@ def make_map_figure(lm: LayoutMaps, name: str, floor: FloorPlan, title: str = ""
         fig.colorbar(img, ax=ax, label=label, extend="neither" if discrete else "max", shrink=0.85)
         ax.set_title(title or name.replace("_", " "))
         if name not in ("anchors_los", "anchors_nlos_soft", "anchors_nlos_hard", "anchors_usable"):
-            ax.text(0.0, -0.12, "grey: fewer than 3 anchors heard (not covered)", transform=ax.transAxes,
-                    fontsize=8, color="#555555")  # fmt: skip
+            ax.text(
+                0.0,
+                -0.12,
+                "grey: fewer than 3 anchors heard (not covered)",
+                transform=ax.transAxes,
+                fontsize=8,
+                color="#555555",
+            )
     return fig
 
 
@@ -90,18 +110,30 @@ def plot_maps(lm: LayoutMaps, floor: FloorPlan, out_dir: Path, prefix: str = "",
     return written
 
 
-def make_route_figure(t_s: np.ndarray, bound_m: np.ndarray, total_m: np.ndarray, measured_m: np.ndarray,
-                      title: str = "") -> Figure:  # fmt: skip
+def make_route_figure(
+    t_s: np.ndarray, bound_m: np.ndarray, total_m: np.ndarray, measured_m: np.ndarray, title: str = ""
+) -> Figure:
     """Along the route: CRLB, √(CRLB² + bias²) and the campaign's mean error per UWB cycle [m]
     (log scale; gaps where the bound is infinite)."""
     with matplotlib.rc_context(STYLE):
         fig = Figure(figsize=(8.0, 3.6), dpi=DPI, layout="constrained")
         ax = fig.subplots()
         ax.plot(t_s, measured_m, color="#8b0000", lw=1.2, label="campaign mean error (uwb)")
-        ax.plot(t_s, np.where(np.isfinite(total_m), total_m, np.nan), color="#1f77b4", lw=1.2,
-                label="bound with NLOS bias")  # fmt: skip
-        ax.plot(t_s, np.where(np.isfinite(bound_m), bound_m, np.nan), color="#555555", lw=1.0, ls="--",
-                label="CRLB (one cycle)")  # fmt: skip
+        ax.plot(
+            t_s,
+            np.where(np.isfinite(total_m), total_m, np.nan),
+            color="#1f77b4",
+            lw=1.2,
+            label="bound with range bias",
+        )
+        ax.plot(
+            t_s,
+            np.where(np.isfinite(bound_m), bound_m, np.nan),
+            color="#555555",
+            lw=1.0,
+            ls="--",
+            label="CRLB (one cycle)",
+        )
         ax.set_yscale("log")
         ax.set_xlabel("route time [s]")
         ax.set_ylabel("position error [m]")

@@ -97,7 +97,12 @@ def route_comparison(loaded: LoadedScenario, site: Site, *, runs: int, seed: int
         t = t[keep]
         k = np.clip(np.searchsorted(run.cycle_t_s, t - 1e-9), 0, run.cycle_t_s.shape[0] - 1)
         cm = maps_at(site, run.cycle_tag_xyz[k, :2], anchors_xyz)
-        for key, v in (("run", np.full(t.shape[0], r)), ("t_s", t), ("error_m", err),
-                       ("crlb_m", cm.crlb_m), ("total_m", cm.total_m)):  # fmt: skip
+        for key, v in (
+            ("run", np.full(t.shape[0], r)),
+            ("t_s", t),
+            ("error_m", err),
+            ("crlb_m", cm.crlb_m),
+            ("total_m", cm.total_m),
+        ):
             cols[key].append(np.asarray(v))
     return RouteComparison(**{k: np.concatenate(v) for k, v in cols.items()})

@@ -30,7 +30,8 @@ MAP_FIELDS: dict[str, tuple[str, str, str]] = {
     "kth_best_rss": ("kth_best_rss_dbm", "dBm", "mean RSS of the k-th strongest anchor"),
     "hdop": ("hdop", "1", "horizontal dilution of precision (geometry only)"),
     "crlb": ("crlb_m", "m", "CRLB sqrt(tr J^-1) of one UWB cycle"),
-    "nlos_bias": ("bias_m", "m", "position bias from NLOS-hard excess paths (least-squares gain)"),
+    "bias": ("bias_m", "m", "position bias of the range residuals (all classes) through the LS gain"),
+    "nlos_hard_bias": ("hard_bias_m", "m", "position bias of the NLOS-hard bounce excess alone"),
     "total_error": ("total_m", "m", "sqrt(CRLB^2 + bias^2)"),
 }
 
@@ -113,8 +114,12 @@ def _stats(v: np.ndarray) -> dict:
     fin = v[np.isfinite(v)]
     out = {"p50": num(percentile(v, 50)), "p95": num(percentile(v, 95))} if v.size else {}
     if fin.size:
-        out |= {"covered_p50": num(percentile(fin, 50)), "covered_p95": num(percentile(fin, 95)),
-                "covered_mean": num(fin.mean()), "covered_max": num(fin.max())}  # fmt: skip
+        out |= {
+            "covered_p50": num(percentile(fin, 50)),
+            "covered_p95": num(percentile(fin, 95)),
+            "covered_mean": num(fin.mean()),
+            "covered_max": num(fin.max()),
+        }
     return out
 
 

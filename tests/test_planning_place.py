@@ -1,0 +1,130 @@
+"""``forktrack place``: candidates, greedy + CMA-ES, written scenario and report, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from forktrack.cli import main
+from forktrack.commands.place import place_to_file
+from forktrack.errors import ForktrackError
+from forktrack.planning.candidates import MOUNT_OFFSET_M, candidate_points, read_candidates_csv
+from forktrack.planning.objective import E_CAP_M, cell_errors
+from forktrack.planning.optimize import PlacementProblem, greedy
+from forktrack.planning.site import site_of
+from forktrack.scenario import load_scenario
+from forktrack.scene import build_scene
+
+
+def test_wall_candidates_sit_in_front_of_tall_enough_faces():
+    # a 10 m x 8 m room (walls 3 m high) and one 2 m partition: at H = 2.5 m only the outer walls
+    walls = [(0, 0, 10, 0, 0.2, 3), (10, 0, 10, 8, 0.2, 3), (10, 8, 0, 8, 0.2, 3), (0, 8, 0, 0, 0.2, 3),
+             (5, 2, 5, 6, 0.1, 2)]  # fmt: skip
+    scene = build_scene(walls)
+    pts = candidate_points("walls", scene, (0, 0, 10, 8), 2.5, 1.0)
+    assert np.all(pts[:, 2] == 2.5)
+    inner = 0.1 + MOUNT_OFFSET_M  # half thickness + offset
+    on_wall = np.isclose(pts[:, 1], inner) | np.isclose(pts[:, 1], 8 - inner)
+    on_wall |= np.isclose(pts[:, 0], inner) | np.isclose(pts[:, 0], 10 - inner)
+    assert on_wall.all() and pts.shape[0] == 10 + 10 + 8 + 8  # every 1 m of the 4 inner faces
+    low = candidate_points("walls", scene, (0, 0, 10, 8), 1.5, 1.0)
+    assert np.isclose(low[:, 0], 5 + 0.05 + MOUNT_OFFSET_M).sum() == 4  # partition faces count now
+
+
+def test_candidate_csv_errors_name_file_and_line(tmp_path):
+    p = tmp_path / "c.csv"
+    p.write_text("x_m,y_m,z_m\n1,1,3\n2,oops,3\n")
+    with pytest.raises(ForktrackError, match=r"c.csv: line 3: not a number"):
+        read_candidates_csv(p, (0, 0, 10, 8))
+    p.write_text("x_m,y_m,z_m\n1,1,3\n40,1,3\n")
+    with pytest.raises(ForktrackError, match=r"line 3: candidate \(40, 1\) is outside the building"):
+        read_candidates_csv(p, (0, 0, 10, 8))
+    p.write_text("x,y\n1,1\n")
+    with pytest.raises(ForktrackError, match="header"):
+        read_candidates_csv(p, (0, 0, 10, 8))
+    p.write_text("x_m,y_m,z_m\n1,1,3\n\n2,2,2.5\n")
+    np.testing.assert_array_equal(read_candidates_csv(p, (0, 0, 10, 8)), [[1, 1, 3], [2, 2, 2.5]])
+
+
+def test_uncovered_cells_are_charged_by_anchors_heard():
+    sums = np.zeros((10, 3))
+    sums[8] = [0, 2, 6]  # counted links; the third cell has 6 links but a singular J (all zero)
+    np.testing.assert_allclose(cell_errors(sums), [E_CAP_M, E_CAP_M * 2 / 3, 0.0])
+
+
+def test_greedy_finds_the_exhaustive_best_first_anchor(scenario_dict, write_scenario):
+    loaded = load_scenario(write_scenario(scenario_dict))
+    site = site_of(loaded.scenario)
+    fine = candidate_points("walls", site.scene, site.bounds, 2.5, 1.0)
+    fixed = np.array([[a.x, a.y, a.z] for a in loaded.scenario.anchors[:3]])
+    xy = np.array([[2.0, 2.0], [7.0, 6.0], [3.0, 6.5], [8.5, 4.0]])
+    prob = PlacementProblem(site, xy, fixed, fine, np.arange(fine.shape[0]), "mix", 1.0)
+    pick = greedy(prob, 1)
+    scores = [prob.score_of(np.array([i])) for i in range(fine.shape[0])]
+    assert scores[int(pick[0])] == pytest.approx(min(scores))
+
+
+def test_place_add_writes_scenario_report_and_pictures(tmp_path, scenario_dict, write_scenario):
+    path = write_scenario(scenario_dict)
+    csv = tmp_path / "mounts.csv"
+    csv.write_text(
+        "x_m,y_m,z_m\n" + "".join(f"{x},{y},2.5\n" for x, y in [(5, 0.3), (9.7, 4), (5, 7.7), (0.3, 4)])
+    )
+    out = tmp_path / "res" / "placed.yaml"
+    rep = place_to_file(str(path), out, add=2, mount=str(csv), validate_runs=2, seed=3)
+    placed = load_scenario(out)
+    ids = [a.id for a in placed.scenario.anchors]
+    assert ids == [1, 2, 3, 4, 5, 6] and placed.scenario.name == "box-room-placed"
+    new = {(a.x, a.y) for a in placed.scenario.anchors[4:]}
+    assert new <= {(5, 0.3), (9.7, 4), (5, 7.7), (0.3, 4)}
+    assert rep["objective"]["proposed"] <= rep["objective"]["greedy"]
+    v = rep["validation"]
+    assert v["runs"] == 2 and v["seed"] == 2020 and v["verdict"] in ("better", "worse", "not distinguishable")
+    assert v["mae_ratio"] == pytest.approx(v["proposed"]["mae_m"] / v["original"]["mae_m"], abs=1e-4)
+    assert json.loads((tmp_path / "res" / "placed.report.json").read_text())["anchors"][-1]["id"] == 6
+    assert "Validation by the filter" in (tmp_path / "res" / "placed.report.md").read_text()
+    assert (tmp_path / "res" / "placed-figures" / "layout.png").exists()
+    # same seed, same layout
+    rep2 = place_to_file(
+        str(path), tmp_path / "b.yaml", add=2, mount=str(csv), validate_runs=0, figures=False
+    )
+    rep3 = place_to_file(
+        str(path), tmp_path / "c.yaml", add=2, mount=str(csv), validate_runs=0, figures=False
+    )
+    assert rep2["anchors"] == rep3["anchors"]
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--anchors", "0"], "--anchors: must be an integer >= 1"),
+        (["--add", "0"], "--add: must be an integer >= 1"),
+        (["--anchors", "2", "--add", "1"], "exactly one of"),
+        (["--anchors", "2", "--cell", "0"], "--cell"),
+        (["--anchors", "2", "--objective", "best"], "--objective"),
+        (["--anchors", "2", "--height", "nan"], "--height"),
+        (["--anchors", "2", "--mount", "roof"], "--mount"),
+        (["--anchors", "5", "--mount", "CSV"], "only 4 candidate positions"),
+        (["--anchors", "2", "--mount", "BROKEN"], "line 3"),
+        (["--anchors", "2", "--mount", "OUTSIDE"], "outside the building"),
+    ],
+)
+def test_place_bad_input_one_line_exit_2_nothing_written(
+    tmp_path, capsys, scenario_dict, write_scenario, args, needle
+):
+    path = write_scenario(scenario_dict)
+    files = {
+        "CSV": "x_m,y_m,z_m\n5,0.3,2.5\n9.7,4,2.5\n5,7.7,2.5\n0.3,4,2.5\n",
+        "BROKEN": "x_m,y_m,z_m\n5,0.3,2.5\n9.7,4\n",
+        "OUTSIDE": "x_m,y_m,z_m\n5,0.3,2.5\n15,4,2.5\n",
+    }
+    for key, text in files.items():
+        (tmp_path / f"{key}.csv").write_text(text)
+    args = [str(tmp_path / f"{a}.csv") if a in files else a for a in args]
+    out = tmp_path / "out" / "placed.yaml"
+    assert main(["place", str(path), "--out", str(out), "--validate-runs", "0", *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err
+    assert not (tmp_path / "out").exists()
