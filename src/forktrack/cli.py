@@ -464,6 +464,83 @@ def replay_cmd(
         typer.echo(f"note: {note}")
     typer.echo(f"wrote {out} ({info['bytes'] / 1e6:.2f} MB; {', '.join(info['configs'])})")
 
+# --- deployment planning: accuracy maps and anchor placement (issue 12) -------------------------
+@app.command("plan")
+def plan_cmd(
+    scenario: ScenarioArg,
+    out: Annotated[Path, typer.Option("--out", help="Output directory (created).")],
+    cell: Annotated[float, typer.Option("--cell", help="Map cell size [m].")] = 0.25,
+    z: Annotated[float | None, typer.Option("--z", help="Tag height [m]; default: the vehicle's.")] = None,
+    runs: Annotated[
+        int, typer.Option("--runs", help="Replays of the route for bound vs filter (0: none).")
+    ] = 10,
+    seed: Annotated[int | None, typer.Option("--seed", min=0, help="Seed of those replays.")] = None,
+) -> None:
+    """Maps over the floor: anchors per link class, 4th-best anchor, HDOP, CRLB, NLOS-hard bias."""
+    from .commands.plan import plan_to_dir
+
+    doc = plan_to_dir(scenario, out, cell_m=cell, z_m=z, route_runs=runs, seed=seed)
+    s = doc["summary"]
+    crlb, tot = s["maps"]["crlb"], s["maps"]["total_error"]
+    typer.echo(
+        f"{doc['scenario']}: {s['cells']} cells of {s['cell_m']:g} m, "
+        f"covered {100 * s['fraction_covered']:.1f} %, >=3 LOS {100 * s['fraction_los_ge_3']:.1f} %, "
+        f">=4 LOS {100 * s['fraction_los_ge_4']:.1f} %"
+    )
+    typer.echo(
+        f"  CRLB p50/p95 over covered cells {crlb.get('covered_p50')} / {crlb.get('covered_p95')} m, "
+        f"with NLOS bias {tot.get('covered_p50')} / {tot.get('covered_p95')} m; "
+        f"maps in {doc['map_seconds']} s"
+    )
+    if "route" in doc:
+        r = doc["route"]
+        typer.echo(
+            f"  route: filter MAE {r['mae_m']} m over {r['runs']} runs, covered {r['fraction_covered']}"
+        )
+    typer.echo(f"wrote {out}/plan.json, maps.npz and maps/*.png|svg")
+
+
+@app.command("place")
+def place_cmd(
+    scenario: ScenarioArg,
+    out: Annotated[Path, typer.Option("--out", help="Scenario YAML to write (report, pictures beside it).")],
+    anchors: Annotated[int | None, typer.Option("--anchors", help="Replace the layout by N anchors.")] = None,
+    add: Annotated[int | None, typer.Option("--add", help="Keep the layout and add K anchors.")] = None,
+    mount: Annotated[
+        str, typer.Option("--mount", help="walls, pillars, ceiling, or a candidates CSV (x_m,y_m,z_m).")
+    ] = "walls",
+    height: Annotated[float | None, typer.Option("--height", help="Mounting height [m].")] = None,
+    objective: Annotated[str, typer.Option("--objective", help="p95, coverage4 or mix.")] = "p95",
+    area: Annotated[str, typer.Option("--area", help="Work area: route or floor.")] = "route",
+    cell: Annotated[float, typer.Option("--cell", help="Floor cell of the work area [m].")] = 0.5,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the CMA-ES refinement.")] = 0,
+    validate_runs: Annotated[
+        int, typer.Option("--validate-runs", help="Replays per layout in the validation campaign (0: none).")
+    ] = 20,
+    validate_seed: Annotated[
+        int | None, typer.Option("--validate-seed", min=0, help="Seed of the validation campaign.")
+    ] = None,
+) -> None:
+    """Propose anchor positions (greedy + CMA-ES) and check them with a campaign."""
+    from .commands.place import place_to_file
+
+    rep = place_to_file(
+        scenario, out, anchors=anchors, add=add, mount=mount, height_m=height, objective=objective, area=area,
+        cell_m=cell, seed=seed, validate_runs=validate_runs, validate_seed=validate_seed,
+    )  # fmt: skip
+    o = rep["objective"]
+    typer.echo(
+        f"objective {o['name']} over the {o['area']}: "
+        f"original {o['original']:.4f}, proposed {o['proposed']:.4f}"
+    )
+    if "validation" in rep:
+        v = rep["validation"]
+        typer.echo(
+            f"validation ({v['runs']} runs, uwb, seed {v['seed']}): MAE {v['original']['mae_m']:.3f} m -> "
+            f"{v['proposed']['mae_m']:.3f} m (ratio {v['mae_ratio']:.3f}): {v['verdict']}"
+        )
+    typer.echo(f"wrote {out} and its report")
+
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the CLI and map errors to one line and an exit status."""
