@@ -7,8 +7,10 @@ building and, separately, at the UWB cycles of its route. ``--synthetic`` uses t
 Synthetic geometry (metres, world frame, z up): a 20 m × 20 m building with 4 outer walls 0.2 m thick and
 3 m high, 5 interior walls (three 0.1 m partitions, two 0.3 m walls), three racks (one rotated),
 6 anchors at z 2.5–2.9 m near the corners and mid-walls, tags at z 1.5 m on a regular floor grid.
-Prints links/s (best of several repeats, JIT warm-up excluded) and the link-class mix. The kernel
-is single-threaded (plain ``@njit``, no ``prange``), so the figure is one core's.
+Prints links/s (best of several repeats, JIT warm-up excluded), the link-class mix and the mix of
+path kinds. The kernel is single-threaded (plain ``@njit``, no ``prange``), so the figure is one
+core's. ``--max-bounces 2`` and ``--diffraction`` time the search beyond one bounce
+(:mod:`forktrack.scene.paths`); ``--compare`` times order 1 and order 2 + diffraction side by side.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import time
 
 import numpy as np
 
-from forktrack.scene import build_scene, trace_links
+from forktrack.scene import PathKind, build_scene, trace_links
 from forktrack.streams import LINK_CLASS_NAMES
 
 WALLS = [
@@ -73,17 +75,23 @@ def scenario_geometry(name: str, step_m: float):
     return scene_of(scn), anchors_of(scn).positions(), grid, route_tags
 
 
-def time_trace(scene, tags, anchors, max_range_m: float, repeat: int, label: str) -> None:
+def time_trace(scene, tags, anchors, opts: dict, repeat: int, label: str) -> None:
+    trace_links(scene, tags[:10], anchors, **opts)  # JIT warm-up of this option set
     best = np.inf
     for _ in range(repeat):
         t0 = time.perf_counter()
-        trace = trace_links(scene, tags, anchors, max_range_m=max_range_m)
+        trace = trace_links(scene, tags, anchors, **opts)
         best = min(best, time.perf_counter() - t0)
     n_links = trace.link_class.size
     counts = trace.class_counts()
     mix = ", ".join(f"{name} {c / n_links:.1%}" for name, c in zip(LINK_CLASS_NAMES, counts, strict=True))
-    print(f"{label}: {n_links} links ({tags.shape[0]} tag positions x {anchors.shape[0]} anchors)")
+    kinds = ", ".join(
+        f"{k.name.lower()} {c / n_links:.1%}" for k, c in zip(PathKind, trace.kind_counts(), strict=True)
+    )
+    order = f"max_bounces {opts['max_bounces']}, diffraction {opts['diffraction']}"
+    print(f"{label} ({order}): {n_links} links ({tags.shape[0]} tag positions x {anchors.shape[0]} anchors)")
     print(f"  best of {repeat}: {best:.3f} s -> {n_links / best:,.0f} links/s (one thread); mix: {mix}")
+    print(f"  path kinds: {kinds}")
 
 
 def main() -> None:
@@ -93,7 +101,13 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3, help="timed repeats (best is reported)")
     parser.add_argument("--scenario", default="scenario-a", help="built-in name or scenario file")
     parser.add_argument("--synthetic", action="store_true", help="use the synthetic 20 m hall instead")
+    parser.add_argument("--max-bounces", type=int, default=1, choices=(1, 2), help="specular order")
+    parser.add_argument("--diffraction", action="store_true", help="search paths around vertical edges")
+    parser.add_argument("--compare", action="store_true", help="order 1, then order 2 + diffraction")
     args = parser.parse_args()
+    settings = [(args.max_bounces, args.diffraction)]
+    if args.compare:
+        settings = [(1, False), (2, True)]
 
     if args.synthetic:
         scene, anchors, tags, route_tags = build_scene(WALLS, BOXES), ANCHORS, tag_grid(args.step), None
@@ -105,11 +119,13 @@ def main() -> None:
     trace_links(scene, tags[:10], anchors, max_range_m=args.max_range)
     print(f"JIT warm-up (compile or cache load): {time.perf_counter() - t0:.2f} s")
     print(f"scene {label}: {scene.n_walls} walls, {scene.n_boxes} boxes, {scene.n_faces} faces")
-    time_trace(scene, tags, anchors, args.max_range, args.repeat, "floor grid")
-    if route_tags is not None:
-        reps = max(1, 1_000_000 // (route_tags.shape[0] * anchors.shape[0]))
-        tiled = np.tile(route_tags, (reps, 1))
-        time_trace(scene, tiled, anchors, args.max_range, args.repeat, f"route cycles x {reps}")
+    for max_bounces, diffraction in settings:
+        opts = {"max_range_m": args.max_range, "max_bounces": max_bounces, "diffraction": diffraction}
+        time_trace(scene, tags, anchors, opts, args.repeat, "floor grid")
+        if route_tags is not None:
+            reps = max(1, 1_000_000 // (route_tags.shape[0] * anchors.shape[0]))
+            tiled = np.tile(route_tags, (reps, 1))
+            time_trace(scene, tiled, anchors, opts, args.repeat, f"route cycles x {reps}")
 
 
 if __name__ == "__main__":

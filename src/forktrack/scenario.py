@@ -2,7 +2,7 @@
 
 This is the one place for the rules of user input. A scenario is a YAML file with the top-level
 keys ``name``, ``description``, ``building``, ``anchors``, ``vehicle``, ``sensors``, ``route``,
-``campaign``, ``simulation`` and ``survey`` (docs/scenario.md documents every key with units and
+``campaign``, ``simulation``, ``survey`` and ``scene`` (docs/scenario.md documents every key with units and
 defaults). Units are SI; angles in files are degrees where the key says ``_deg``.
 
 Every mistake — unknown key, wrong type, negative thickness, duplicate anchor id, anchor outside
@@ -166,6 +166,26 @@ class Sensors(_Model):
     flow: FlowSensor = FlowSensor()
 
 
+# -------------------------------------------------------------------------------------------- scene
+class SceneOptions(_Model):
+    """Which indirect paths the link tracer searches when the direct path is blocked
+    (docs/channel-paths.md). The defaults are the paper's model: one specular bounce."""
+
+    max_bounces: Literal[1, 2] = 1
+    diffraction: bool = False
+    frequency_ghz: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = 6.4896
+    relative_permittivity: Annotated[float, Field(ge=1, le=100, allow_inf_nan=False)] = 5.24
+
+    def trace_kwargs(self) -> dict:
+        """Keyword arguments of :func:`forktrack.scene.trace_links` for these options."""
+        return {
+            "max_bounces": self.max_bounces,
+            "diffraction": self.diffraction,
+            "frequency_hz": self.frequency_ghz * 1e9,
+            "permittivity": self.relative_permittivity,
+        }
+
+
 # -------------------------------------------------------------------------------- route, campaign
 class Actuation(_Model):
     """Per-replay actuation noise (Monte Carlo replays differ as Gazebo's physics does)."""
@@ -224,6 +244,7 @@ class Scenario(_Model):
     campaign: Campaign = Campaign()
     simulation: Simulation = Simulation()
     survey: list[SurveyPoint] = []
+    scene: SceneOptions = SceneOptions()
 
     @field_validator("anchors")
     @classmethod

@@ -225,6 +225,7 @@ def trace_route(
         anchors_of(scn).positions(),
         soft_max_thickness_m=uwb.nlos_soft_max_thickness_m,
         max_range_m=profile.max_range_m,
+        **scn.scene.trace_kwargs(),
     )
     return rows, tag_xyz, links
 

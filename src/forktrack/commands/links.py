@@ -37,6 +37,7 @@ def link_report(scenario: str, x: float, y: float, z: float | None = None) -> di
         anchors.positions(),
         soft_max_thickness_m=uwb.nlos_soft_max_thickness_m,
         max_range_m=profile.max_range_m,
+        **scn.scene.trace_kwargs(),
     )
     rows = []
     for j, aid in enumerate(anchors.anchor_id):

@@ -2,11 +2,13 @@
 
 Frames and units: world x, y on the floor, z up, metres (docs/conventions.md). See
 :mod:`forktrack.scene.building` for the prism geometry and :mod:`forktrack.scene.tracer` for the
-link classification rules and equations.
+link classification rules and equations, :mod:`forktrack.scene.paths` for the paths beyond one
+bounce (second-order reflections, edge diffraction) and their losses.
 """
 
 from forktrack.scene.building import BOX, FACE_COLUMNS, PRISM_COLUMNS, WALL, Scene, build_scene
-from forktrack.scene.tracer import EPS_BOUNCE_M, EPS_CROSS_M, LinkTrace, trace_links
+from forktrack.scene.clip import EPS_BOUNCE_M, EPS_CROSS_M
+from forktrack.scene.tracer import LinkTrace, PathKind, TraceOptions, trace_links
 
 __all__ = [
     "BOX",
@@ -16,7 +18,9 @@ __all__ = [
     "PRISM_COLUMNS",
     "WALL",
     "LinkTrace",
+    "PathKind",
     "Scene",
+    "TraceOptions",
     "build_scene",
     "trace_links",
 ]

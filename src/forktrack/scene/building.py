@@ -84,6 +84,14 @@ class Scene:
         t = np.column_stack([self.face_p0, self.face_p1, self.face_normal, self.face_height])
         return _frozen(t.reshape(-1, len(FACE_COLUMNS)))
 
+    @cached_property
+    def corner_graph(self):
+        """:class:`~forktrack.scene.geodesic.CornerGraph` of the prism corners (built on first use,
+        for the multi-edge diffraction search)."""
+        from forktrack.scene.geodesic import corner_graph
+
+        return corner_graph(self.prism_table, self.face_table)
+
     @property
     def n_prisms(self) -> int:
         return int(self.height.shape[0])

@@ -19,9 +19,18 @@ when both δ_T = (T − p₀)·n > 0 and δ_A = (A − p₀)·n > 0 (2-D). The i
 A' = A − 2 δ_A n; the unfolded 2-D segment T → A' crosses the line at s = δ_T / (δ_T + δ_A), giving
 the bounce point Q = T + s (A' − T), which must lie on the face segment. Its height
 z_Q = z_T + s (z_A − z_T) must lie in [0, h_prism]. Path length L = √(|A' − T|² + (z_A − z_T)²).
-Both legs T → Q and Q → A must cross no prism (the 1e-6 m next to Q is excluded so a leg never
-hits its own face). Candidates are visited in increasing L; the first with both legs clear wins
-→ NLOS-hard.
+Both legs T → Q and Q → A must cross no prism (:mod:`forktrack.scene.clip`; the 1e-6 m next to Q
+is excluded so a leg never hits its own face). Candidates are visited in increasing L; the first
+with both legs clear wins → NLOS-hard.
+
+**Beyond one bounce** (``max_bounces=2`` and/or ``diffraction=True``, :mod:`forktrack.scene.paths`):
+when the direct path is neither LOS nor NLOS-soft, the candidates are the single bounces above,
+the second-order reflections (``max_bounces=2``) and the diffraction paths around vertical prism
+edges (``diffraction=True``), each with its interaction loss [dB] (Fresnel reflection loss per
+bounce, knife-edge loss per edge). The *strongest* clear candidate — smallest
+20 log₁₀(L / 1 m) + loss — wins → NLOS-hard with its length L. With ``max_bounces=1`` and no
+diffraction the rule above (shortest clear single bounce) is kept unchanged; its loss is
+reported but does not rank.
 
 **Range.** Any link whose path length exceeds ``max_range_m`` is OUT (path NaN). Since a bounce
 path is never shorter than d, a link with d > max_range_m is OUT without a bounce search.
@@ -31,20 +40,77 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import IntEnum
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from forktrack.scene.building import Scene
+from forktrack.scene.clip import EPS_BOUNCE_M, clear_span, direct_crossings
+from forktrack.scene.geodesic import best_geodesic
+from forktrack.scene.paths import (
+    best_diffraction,
+    best_double_reflection,
+    front_distances,
+    reflection_loss_db,
+    wavelength_m,
+)
 from forktrack.streams import LinkClass
 
-EPS_CROSS_M = 1e-9  #: a prism counts as crossed above this traversed length [m]
-EPS_BOUNCE_M = 1e-6  #: length of each leg next to the bounce point left out of the leg check [m]
+#: DW1000 channel 5 centre frequency [Hz] (the Pozyx default, as the paper's set-up)
+DEFAULT_FREQUENCY_HZ = 6.4896e9
+#: relative permittivity of concrete, ITU-R P.2040-1 Table 3 (1–100 GHz)
+CONCRETE_PERMITTIVITY = 5.24
 
 _LOS = np.int8(LinkClass.LOS)
 _SOFT = np.int8(LinkClass.NLOS_SOFT)
 _HARD = np.int8(LinkClass.NLOS_HARD)
 _OUT = np.int8(LinkClass.OUT)
+
+
+class PathKind(IntEnum):
+    """Which propagation path a link's class and range come from."""
+
+    NONE = 0  #: no path (OUT)
+    DIRECT = 1  #: the direct segment (LOS, NLOS-soft)
+    REFLECTION = 2  #: one specular wall bounce
+    DOUBLE_REFLECTION = 3  #: two specular bounces (image of an image)
+    DIFFRACTION = 4  #: around one vertical edge (or both corners of one wall end)
+
+
+_K_NONE, _K_DIRECT, _K_R1, _K_R2, _K_DIFF = (np.int8(k) for k in PathKind)
+
+
+class TraceOptions(NamedTuple):
+    """Scalar tracer settings handed to the kernels as one record (see :func:`trace_links`)."""
+
+    soft_max_thickness_m: float
+    max_range_m: float
+    max_bounces: int
+    diffraction: bool
+    wavelength_m: float
+    permittivity: float
+
+
+class Scratch(NamedTuple):
+    """Per-kernel work arrays of the extended search (F faces = C corners): δ of the tag and of the
+    anchor per face (F,), the diffraction candidates (3 F, 9), the corners seen by the tag and by
+    the anchor (F,) and the points of a diffraction chain (F + 2, 2)."""
+
+    front_t: np.ndarray
+    front_a: np.ndarray
+    edges: np.ndarray
+    vis_t: np.ndarray
+    vis_a: np.ndarray
+    chain: np.ndarray
+
+
+class CornerTables(NamedTuple):
+    """Shortest corner-to-corner lengths and next hops (:class:`~forktrack.scene.geodesic.CornerGraph`)."""
+
+    length_m: np.ndarray
+    next_hop: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -55,7 +121,10 @@ class LinkTrace:
     distance_m: np.ndarray  #: (N, M) direct 3-D tag–anchor distance [m]
     path_m: np.ndarray  #: (N, M) propagation path length [m]; NaN for OUT
     crossed_m: np.ndarray  #: (N, M) 3-D length of the direct segment inside obstacles [m]
-    bounce_xy: np.ndarray  #: (N, M, 2) 2-D reflection point [m] for NLOS-hard, NaN otherwise
+    bounce_xy: np.ndarray  #: (N, M, 2) first interaction point [m] for NLOS-hard, NaN otherwise
+    path_kind: np.ndarray | None = None  #: (N, M) int8 :class:`PathKind` codes
+    loss_db: np.ndarray | None = None  #: (N, M) interaction loss of the path [dB]; NaN for OUT
+    second_xy: np.ndarray | None = None  #: (N, M, 2) second interaction point [m] or NaN
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -65,90 +134,9 @@ class LinkTrace:
         """(4,) int64 number of links per :class:`LinkClass` code."""
         return np.bincount(self.link_class.ravel().astype(np.int64), minlength=4)[:4]
 
-
-@njit(cache=True, inline="always")
-def _slab(p, d, lo, hi, t0, t1):
-    """Intersect [t0, t1] with {t : lo ≤ p + t d ≤ hi}."""
-    if d == 0.0:
-        if p < lo or p > hi:
-            return 1.0, 0.0
-        return t0, t1
-    ta = (lo - p) / d
-    tb = (hi - p) / d
-    if ta > tb:
-        ta, tb = tb, ta
-    return max(t0, ta), min(t1, tb)
-
-
-@njit(cache=True, inline="always")
-def _clip(pr, k, ax, ay, az, dx, dy, dz, t0, t1):
-    """Parameter interval of segment A + t d, t ∈ [t0, t1], inside prism k (empty if t1 ≤ t0)."""
-    rx = ax - pr[k, 0]
-    ry = ay - pr[k, 1]
-    ux, uy, vx, vy = pr[k, 2], pr[k, 3], pr[k, 4], pr[k, 5]
-    t0, t1 = _slab(rx * ux + ry * uy, dx * ux + dy * uy, -pr[k, 6], pr[k, 6], t0, t1)
-    if t1 <= t0:
-        return t0, t1
-    t0, t1 = _slab(rx * vx + ry * vy, dx * vx + dy * vy, -pr[k, 7], pr[k, 7], t0, t1)
-    if t1 <= t0:
-        return t0, t1
-    return _slab(az, dz, 0.0, pr[k, 8], t0, t1)
-
-
-@njit(cache=True, inline="always")
-def _aabb_miss(pr, k, ax, ay, bx, by):
-    """True when the 2-D bounds of segment A–B and prism k's footprint do not overlap."""
-    miss_x = max(ax, bx) < pr[k, 9] or min(ax, bx) > pr[k, 11]
-    return miss_x or max(ay, by) < pr[k, 10] or min(ay, by) > pr[k, 12]
-
-
-@njit(cache=True)
-def _direct(pr, ax, ay, az, bx, by, bz, tin, tout):
-    """Clip A → B against all prisms: (number crossed, length in the single/last crossed prism,
-    union length inside prisms) [m]. ``tin`` / ``tout`` are (P,) scratch arrays."""
-    dx, dy, dz = bx - ax, by - ay, bz - az
-    seg = math.sqrt(dx * dx + dy * dy + dz * dz)
-    n = 0
-    last = 0.0
-    for k in range(pr.shape[0]):
-        if _aabb_miss(pr, k, ax, ay, bx, by):
-            continue
-        t0, t1 = _clip(pr, k, ax, ay, az, dx, dy, dz, 0.0, 1.0)
-        if (t1 - t0) * seg > EPS_CROSS_M:
-            last = (t1 - t0) * seg
-            i = n  # insertion sort by entry parameter
-            while i > 0 and tin[i - 1] > t0:
-                tin[i] = tin[i - 1]
-                tout[i] = tout[i - 1]
-                i -= 1
-            tin[i] = t0
-            tout[i] = t1
-            n += 1
-    total = 0.0
-    if n > 0:
-        lo, hi = tin[0], tout[0]
-        for i in range(1, n):
-            if tin[i] > hi:
-                total += hi - lo
-                lo, hi = tin[i], tout[i]
-            elif tout[i] > hi:
-                hi = tout[i]
-        total += hi - lo
-    return n, last, total * seg
-
-
-@njit(cache=True)
-def _clear(pr, ax, ay, az, bx, by, bz, t0, t1):
-    """True when the part t ∈ [t0, t1] of segment A → B crosses no prism."""
-    dx, dy, dz = bx - ax, by - ay, bz - az
-    seg = math.sqrt(dx * dx + dy * dy + dz * dz)
-    for k in range(pr.shape[0]):
-        if _aabb_miss(pr, k, ax, ay, bx, by):
-            continue
-        c0, c1 = _clip(pr, k, ax, ay, az, dx, dy, dz, t0, t1)
-        if (c1 - c0) * seg > EPS_CROSS_M:
-            return False
-    return True
+    def kind_counts(self) -> np.ndarray:
+        """(5,) int64 number of links per :class:`PathKind` code."""
+        return np.bincount(self.path_kind.ravel().astype(np.int64), minlength=5)[:5]
 
 
 @njit(cache=True)
@@ -192,47 +180,127 @@ def _best_bounce(pr, fc, tx, ty, tz, ax, ay, az, max_range, cl, cq):
                 best = f
         if best < 0:
             return -1
-        qx, qy, qz = cq[best, 0], cq[best, 1], cq[best, 2]
-        l1 = math.sqrt((qx - tx) ** 2 + (qy - ty) ** 2 + (qz - tz) ** 2)
-        l2 = math.sqrt((ax - qx) ** 2 + (ay - qy) ** 2 + (az - qz) ** 2)
-        e1 = EPS_BOUNCE_M / l1 if l1 > EPS_BOUNCE_M else 1.0
-        e2 = EPS_BOUNCE_M / l2 if l2 > EPS_BOUNCE_M else 1.0
-        if _clear(pr, tx, ty, tz, qx, qy, qz, 0.0, 1.0 - e1) and _clear(pr, qx, qy, qz, ax, ay, az, e2, 1.0):
+        if _legs_clear(pr, tx, ty, tz, cq[best, 0], cq[best, 1], cq[best, 2], ax, ay, az):
             return best
         cl[best] = np.inf
 
 
 @njit(cache=True)
-def _trace_kernel(pr, fc, tags, anchors, soft_max, max_range, cls, dist, path, crossed, bounce):
-    """Fill the (N, M) outputs for every tag row × anchor row (see module docstring)."""
+def _single_loss(fc, f, tx, ty, tz, ax, ay, az, length, cq, opts):
+    """Fresnel loss [dB] of the single bounce on face f (bounce point ``cq[f]``, length L)."""
+    d_t = (tx - fc[f, 0]) * fc[f, 4] + (ty - fc[f, 1]) * fc[f, 5]
+    h1 = math.hypot(cq[f, 0] - tx, cq[f, 1] - ty)
+    h_tot = math.sqrt(max(length * length - (az - tz) ** 2, 0.0))
+    cos_t = d_t / h1 * h_tot / length if h1 > 0.0 else 1.0
+    return reflection_loss_db(cos_t, opts.permittivity)
+
+
+@njit(cache=True)
+def _legs_clear(pr, tx, ty, tz, qx, qy, qz, ax, ay, az):
+    l1 = math.sqrt((qx - tx) ** 2 + (qy - ty) ** 2 + (qz - tz) ** 2)
+    l2 = math.sqrt((ax - qx) ** 2 + (ay - qy) ** 2 + (az - qz) ** 2)
+    e1 = EPS_BOUNCE_M / l1 if l1 > EPS_BOUNCE_M else 1.0
+    e2 = EPS_BOUNCE_M / l2 if l2 > EPS_BOUNCE_M else 1.0
+    leg1 = clear_span(pr, tx, ty, tz, qx, qy, qz, 0.0, 1.0 - e1)
+    return leg1 and clear_span(pr, qx, qy, qz, ax, ay, az, e2, 1.0)
+
+
+@njit(cache=True)
+def _strongest(pr, fc, fprism, graph, tag, anc, opts, cl, cq, best, scratch):
+    """Strongest clear indirect path (module docstring): fills ``best`` = (metric, length, loss,
+    x1, y1, x2, y2) and returns its :class:`PathKind` code (NONE when there is none)."""
+    tx, ty, tz, ax, ay, az = tag[0], tag[1], tag[2], anc[0], anc[1], anc[2]
+    _candidates(fc, tx, ty, tz, ax, ay, az, opts.max_range_m, cl, cq)
+    best[:] = np.nan
+    best_m = np.inf
+    kind = _K_NONE
+    for f in range(fc.shape[0]):
+        if not cl[f] < np.inf:
+            continue
+        loss = _single_loss(fc, f, tx, ty, tz, ax, ay, az, cl[f], cq, opts)
+        metric = 20.0 * math.log10(cl[f]) + loss
+        if metric < best_m and _legs_clear(pr, tx, ty, tz, cq[f, 0], cq[f, 1], cq[f, 2], ax, ay, az):
+            best_m, kind = metric, _K_R1
+            best[0], best[1], best[2], best[3], best[4] = metric, cl[f], loss, cq[f, 0], cq[f, 1]
+    if opts.diffraction or opts.max_bounces >= 2:
+        front_distances(fc, tx, ty, scratch.front_t)
+        front_distances(fc, ax, ay, scratch.front_a)
+    if opts.diffraction:
+        m = best_diffraction(
+            pr, fc, tag, anc, opts, best_m, best, scratch.edges, scratch.front_t, scratch.front_a
+        )
+        m = best_geodesic(
+            pr, fc, graph.length_m, graph.next_hop, tag, anc, opts, m, best,
+            scratch.front_t, scratch.front_a, scratch.vis_t, scratch.vis_a, scratch.chain,
+        )  # fmt: skip
+        if m < best_m:
+            best_m, kind = m, _K_DIFF
+    if opts.max_bounces >= 2:
+        m = best_double_reflection(
+            pr, fc, fprism, tag, anc, opts, best_m, best, scratch.front_t, scratch.front_a
+        )
+        if m < best_m:
+            best_m, kind = m, _K_R2
+    if kind == _K_R1:
+        best[5], best[6] = np.nan, np.nan
+    return kind
+
+
+@njit(cache=True)
+def _indirect(pr, fc, fprism, graph, tag, anc, opts, cl, cq, best, scratch):
+    """NLOS-hard path of a blocked link: the paper's shortest single bounce, or the strongest
+    path of the extended search; returns its :class:`PathKind` (``best`` as in :func:`_strongest`)."""
+    if opts.max_bounces >= 2 or opts.diffraction:
+        return _strongest(pr, fc, fprism, graph, tag, anc, opts, cl, cq, best, scratch)
+    best[:] = np.nan
+    f = _best_bounce(pr, fc, tag[0], tag[1], tag[2], anc[0], anc[1], anc[2], opts.max_range_m, cl, cq)
+    if f < 0:
+        return _K_NONE
+    best[1], best[3], best[4] = cl[f], cq[f, 0], cq[f, 1]
+    best[2] = _single_loss(fc, f, tag[0], tag[1], tag[2], anc[0], anc[1], anc[2], cl[f], cq, opts)
+    return _K_R1
+
+
+@njit(cache=True)
+def _trace_kernel(pr, fc, fprism, graph, tags, anchors, opts, cls, dist, path, crossed, kind, loss, pts):
+    """Fill the (N, M) outputs for every tag row × anchor row (see module docstring); ``pts`` is
+    (N, M, 4): first and second interaction point (x, y)."""
     tin = np.empty(pr.shape[0])
     tout = np.empty(pr.shape[0])
     cl = np.empty(fc.shape[0])
     cq = np.empty((fc.shape[0], 3))
+    best = np.empty(7)
+    nf = fc.shape[0]
+    scratch = Scratch(np.empty(nf), np.empty(nf), np.empty((3 * nf, 9)), np.empty(nf, dtype=np.bool_),
+                      np.empty(nf, dtype=np.bool_), np.empty((nf + 2, 2)))  # fmt: skip
     for i in range(tags.shape[0]):
         tx, ty, tz = tags[i, 0], tags[i, 1], tags[i, 2]
         for j in range(anchors.shape[0]):
             ax, ay, az = anchors[j, 0], anchors[j, 1], anchors[j, 2]
             d = math.sqrt((ax - tx) ** 2 + (ay - ty) ** 2 + (az - tz) ** 2)
-            n, last, total = _direct(pr, tx, ty, tz, ax, ay, az, tin, tout)
+            n, last, total = direct_crossings(pr, tx, ty, tz, ax, ay, az, tin, tout)
             dist[i, j] = d
             crossed[i, j] = total
             path[i, j] = np.nan
-            bounce[i, j, 0] = np.nan
-            bounce[i, j, 1] = np.nan
+            loss[i, j] = np.nan
+            pts[i, j, :] = np.nan
             cls[i, j] = _OUT
-            if d > max_range:
+            kind[i, j] = _K_NONE
+            if d > opts.max_range_m:
                 continue
-            if n == 0 or (n == 1 and last <= soft_max):
+            if n == 0 or (n == 1 and last <= opts.soft_max_thickness_m):
                 cls[i, j] = _LOS if n == 0 else _SOFT
+                kind[i, j] = _K_DIRECT
                 path[i, j] = d
+                loss[i, j] = 0.0
                 continue
-            f = _best_bounce(pr, fc, tx, ty, tz, ax, ay, az, max_range, cl, cq)
-            if f >= 0:
+            k = _indirect(pr, fc, fprism, graph, tags[i], anchors[j], opts, cl, cq, best, scratch)
+            if k != _K_NONE:
                 cls[i, j] = _HARD
-                path[i, j] = cl[f]
-                bounce[i, j, 0] = cq[f, 0]
-                bounce[i, j, 1] = cq[f, 1]
+                kind[i, j] = k
+                path[i, j] = best[1]
+                loss[i, j] = best[2]
+                pts[i, j, 0], pts[i, j, 1], pts[i, j, 2], pts[i, j, 3] = best[3], best[4], best[5], best[6]
 
 
 def _as_points(a: np.ndarray, name: str, allow_single: bool) -> np.ndarray:
@@ -247,6 +315,21 @@ def _as_points(a: np.ndarray, name: str, allow_single: bool) -> np.ndarray:
     return np.ascontiguousarray(arr)
 
 
+def _options(soft, max_range, max_bounces, diffraction, frequency_hz, permittivity) -> TraceOptions:
+    if not soft >= 0.0:
+        raise ValueError(f"soft_max_thickness_m must be >= 0, got {soft}")
+    if not max_range > 0.0:
+        raise ValueError(f"max_range_m must be > 0, got {max_range}")
+    if max_bounces not in (1, 2):
+        raise ValueError(f"max_bounces must be 1 or 2, got {max_bounces}")
+    if not (math.isfinite(frequency_hz) and frequency_hz > 0.0):
+        raise ValueError(f"frequency_hz must be finite and > 0, got {frequency_hz}")
+    if not (math.isfinite(permittivity) and permittivity >= 1.0):
+        raise ValueError(f"permittivity must be finite and >= 1, got {permittivity}")
+    return TraceOptions(float(soft), float(max_range), int(max_bounces), bool(diffraction),
+                        wavelength_m(frequency_hz), float(permittivity))  # fmt: skip
+
+
 def trace_links(
     scene: Scene,
     tag_xyz: np.ndarray,
@@ -254,37 +337,36 @@ def trace_links(
     *,
     soft_max_thickness_m: float = 0.25,
     max_range_m: float = 14.0,
+    max_bounces: int = 1,
+    diffraction: bool = False,
+    frequency_hz: float = DEFAULT_FREQUENCY_HZ,
+    permittivity: float = CONCRETE_PERMITTIVITY,
 ) -> LinkTrace:
     """Classify every (tag position, anchor) link and compute its path length.
 
     ``tag_xyz`` is (N, 3) world positions [m] (a single (3,) position is treated as N = 1, so the
     outputs are (1, M)); ``anchors_xyz`` is (M, 3) [m]. ``soft_max_thickness_m`` [m] is the
     largest single-obstacle traversal still classed NLOS-soft, ``max_range_m`` [m] the longest
-    path that is not OUT. Rules and equations: module docstring.
+    path that is not OUT. ``max_bounces`` (1 or 2) and ``diffraction`` choose the indirect paths
+    searched; ``frequency_hz`` (carrier, for the knife-edge loss) and ``permittivity`` (ε_r of
+    every face, for the Fresnel loss) set the interaction losses. Rules and equations: module
+    docstring.
     """
     tags = _as_points(tag_xyz, "tag_xyz", allow_single=True)
     anchors = _as_points(anchors_xyz, "anchors_xyz", allow_single=False)
-    if not soft_max_thickness_m >= 0.0:
-        raise ValueError(f"soft_max_thickness_m must be >= 0, got {soft_max_thickness_m}")
-    if not max_range_m > 0.0:
-        raise ValueError(f"max_range_m must be > 0, got {max_range_m}")
+    opts = _options(soft_max_thickness_m, max_range_m, max_bounces, diffraction, frequency_hz, permittivity)
     n, m = tags.shape[0], anchors.shape[0]
     cls = np.empty((n, m), dtype=np.int8)
-    dist = np.empty((n, m))
-    path = np.empty((n, m))
-    crossed = np.empty((n, m))
-    bounce = np.empty((n, m, 2))
-    _trace_kernel(
-        scene.prism_table,
-        scene.face_table,
-        tags,
-        anchors,
-        float(soft_max_thickness_m),
-        float(max_range_m),
-        cls,
-        dist,
-        path,
-        crossed,
-        bounce,
-    )
-    return LinkTrace(link_class=cls, distance_m=dist, path_m=path, crossed_m=crossed, bounce_xy=bounce)
+    kind = np.empty((n, m), dtype=np.int8)
+    dist, path, crossed, loss = (np.empty((n, m)) for _ in range(4))
+    pts = np.empty((n, m, 4))
+    if diffraction:
+        graph = CornerTables(scene.corner_graph.length_m, scene.corner_graph.next_hop)
+    else:
+        graph = CornerTables(np.zeros((0, 0)), np.zeros((0, 0), dtype=np.int64))
+    _trace_kernel(scene.prism_table, scene.face_table, scene.face_prism, graph, tags, anchors, opts,
+                  cls, dist, path, crossed, kind, loss, pts)  # fmt: skip
+    return LinkTrace(
+        link_class=cls, distance_m=dist, path_m=path, crossed_m=crossed, bounce_xy=pts[..., 0:2],
+        path_kind=kind, loss_db=loss, second_xy=pts[..., 2:4],
+    )  # fmt: skip

@@ -1,0 +1,286 @@
+"""Indirect propagation paths beyond one bounce: second-order specular reflections and diffraction
+around vertical prism edges (wall ends, door jambs, rack corners), with their interaction losses.
+
+Units metres and dB, world frame (x, y floor, z up); prisms and faces as in
+:mod:`forktrack.scene.building`. Every path is a polyline T → X₁ (→ X₂) → A whose 2-D unfolded
+horizontal length is H; the height along it is linear in the unfolded horizontal distance (the
+shortest path over vertical walls and edges), so the 3-D length is L = √(H² + (z_A − z_T)²) and an
+interaction point at unfolded distance h sits at z = z_T + (h / H)(z_A − z_T), which must lie in
+[0, h_prism] of the face or edge used.
+
+**Second-order reflection** (image of an image) on faces f₁ (first) and f₂ (second) of different
+prisms (a ray leaving a convex prism's face cannot reach another face of the same prism):
+A must be in front of f₂ (δ = (A − p₀)·n > 0), A' = A − 2δ_A n₂; T and A' in front of f₁,
+A'' = A' − 2δ_A' n₁. Q₁ = T + s₁(A'' − T), s₁ = δ_T / (δ_T + δ_A'), must lie on f₁; Q₁ in front of
+f₂, Q₂ = Q₁ + s₂(A' − Q₁), s₂ = δ_Q₁ / (δ_Q₁ + δ_A), must lie on f₂. H = |A'' − T|.
+The three legs T → Q₁ → Q₂ → A must cross no prism (1e-6 m next to each interaction point excluded).
+
+**Reflection loss** (per bounce): Fresnel coefficient of a smooth dielectric half-space for the
+TE (perpendicular) polarisation — vertical antennas and vertical walls put the E field normal to
+the plane of incidence — with the relative permittivity ε_r (ITU-R P.2040-1, Table 3: concrete
+5.24, plasterboard 2.73, wood 1.99, glass 6.31; conductivity neglected):
+
+    Γ_TE = (cos θ − √(ε_r − sin² θ)) / (cos θ + √(ε_r − sin² θ)),   loss = −20 log₁₀ |Γ_TE| [dB]
+
+θ is the 3-D angle of incidence from the face normal (concrete: 8.1 dB at normal incidence,
+→ 0 dB at grazing).
+
+**Diffraction** at a vertical edge E (a prism corner): T → E → A with both legs clear and the prism
+inside the bend (its centre c satisfies c − E = α(T − E) + β(A − E) with α, β > 0, i.e. the path
+wraps around the obstacle). A wall end or a door jamb of finite thickness is also crossed around
+both corners E₁, E₂ of one face (T → E₁ → E₂ → A, each bend wrapping the prism), counted as one
+thick edge. Loss: the single knife-edge approximation of ITU-R P.526-15 (eq. 31),
+
+    J(ν) = 6.9 + 20 log₁₀(√((ν − 0.1)² + 1) + ν − 0.1) dB  for ν > −0.78 (else 0),
+    ν = θ √(2 d₁ d₂ / (λ (d₁ + d₂)))                          (P.526 eq. 26)
+
+with θ [rad] the total horizontal bend of the path at the edge (θ₁ + θ₂ for a thick edge),
+d₁, d₂ the horizontal distances from T and A to the edge (to the middle of a thick edge's face)
+and λ the carrier wavelength. A knife edge is the sharpest wedge, so J is an upper bound of the
+loss of a right-angled wall corner (documented in docs/channel-paths.md).
+
+Ranking: a path's strength metric is the free-space loss plus the interaction loss,
+m = 20 log₁₀(L / 1 m) + loss_db; the smallest m wins (the strongest path).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from forktrack.scene.clip import clear_leg
+
+SPEED_OF_LIGHT_MPS = 299_792_458.0
+
+
+@njit(cache=True)
+def reflection_loss_db(cos_theta, permittivity):
+    """−20 log₁₀ |Γ_TE| [dB] for the incidence cosine ``cos_theta`` on a half-space of ε_r."""
+    c = min(max(cos_theta, 0.0), 1.0)
+    root = math.sqrt(permittivity - (1.0 - c * c))
+    gamma = abs((c - root) / (c + root))
+    if gamma <= 1e-12:
+        return 240.0
+    return -20.0 * math.log10(gamma)
+
+
+@njit(cache=True)
+def knife_edge_loss_db(nu):
+    """ITU-R P.526 knife-edge loss J(ν) [dB] (0 for ν ≤ −0.78)."""
+    if nu <= -0.78:
+        return 0.0
+    return 6.9 + 20.0 * math.log10(math.sqrt((nu - 0.1) ** 2 + 1.0) + nu - 0.1)
+
+
+@njit(cache=True)
+def edge_loss_db(bend_rad, d1, d2, wavelength_m):
+    """Knife-edge loss of a horizontal bend ``bend_rad`` with horizontal distances d1, d2 [m]."""
+    nu = bend_rad * math.sqrt(2.0 * d1 * d2 / (wavelength_m * (d1 + d2)))
+    return knife_edge_loss_db(nu)
+
+
+@njit(cache=True, inline="always")
+def _bend(ax, ay, ex, ey, bx, by):
+    """Horizontal turning angle [rad] of the polyline a → e → b at e (0 = straight on)."""
+    ux, uy = ex - ax, ey - ay
+    vx, vy = bx - ex, by - ey
+    return abs(math.atan2(ux * vy - uy * vx, ux * vx + uy * vy))
+
+
+@njit(cache=True, inline="always")
+def _wraps(cx, cy, ex, ey, px, py, qx, qy):
+    """True when c − e = α(p − e) + β(q − e) with α, β > 0 (c inside the bend p–e–q)."""
+    ax, ay = px - ex, py - ey
+    bx, by = qx - ex, qy - ey
+    det = ax * by - ay * bx
+    if abs(det) < 1e-15:
+        return False
+    rx, ry = cx - ex, cy - ey
+    alpha = (rx * by - ry * bx) / det
+    beta = (ax * ry - ay * rx) / det
+    return alpha > 0.0 and beta > 0.0
+
+
+@njit(cache=True, inline="always")
+def _on_face(fc, f, qx, qy):
+    p0x, p0y = fc[f, 0], fc[f, 1]
+    ex, ey = fc[f, 2] - p0x, fc[f, 3] - p0y
+    w = ((qx - p0x) * ex + (qy - p0y) * ey) / (ex * ex + ey * ey)
+    return 0.0 <= w <= 1.0
+
+
+@njit(cache=True, inline="always")
+def _front(fc, f, x, y):
+    """Signed distance of (x, y) in front of face f's line [m]."""
+    return (x - fc[f, 0]) * fc[f, 4] + (y - fc[f, 1]) * fc[f, 5]
+
+
+@njit(cache=True)
+def best_double_reflection(pr, fc, fprism, tag, anc, opts, best_m, out, front_t, front_a):
+    """Strongest clear second-order reflection whose metric beats ``best_m``; writes
+    (metric, length, loss, q1x, q1y, q2x, q2y) to ``out`` and returns the new best metric.
+    ``front_t`` / ``front_a`` are the tag's and the anchor's :func:`front_distances`."""
+    tx, ty, tz = tag[0], tag[1], tag[2]
+    ax, ay, az = anc[0], anc[1], anc[2]
+    dz = az - tz
+    nf = fc.shape[0]
+    bound = min(10.0 ** (best_m / 20.0), opts.max_range_m) if best_m < 400.0 else opts.max_range_m
+    for f2 in range(nf):
+        d_a = front_a[f2]
+        if d_a <= 0.0:
+            continue
+        ipx, ipy = ax - 2.0 * d_a * fc[f2, 4], ay - 2.0 * d_a * fc[f2, 5]
+        for f1 in range(nf):
+            d_t = front_t[f1]
+            if d_t <= 0.0 or fprism[f1] == fprism[f2]:
+                continue
+            d_i = _front(fc, f1, ipx, ipy)
+            if d_i <= 0.0:
+                continue
+            iix, iiy = ipx - 2.0 * d_i * fc[f1, 4], ipy - 2.0 * d_i * fc[f1, 5]
+            h_sq = (iix - tx) ** 2 + (iiy - ty) ** 2
+            if h_sq + dz * dz >= bound * bound:
+                continue
+            s1 = d_t / (d_t + d_i)
+            q1x, q1y = tx + s1 * (iix - tx), ty + s1 * (iiy - ty)
+            if not _on_face(fc, f1, q1x, q1y):
+                continue
+            d_q = _front(fc, f2, q1x, q1y)
+            if d_q <= 0.0:
+                continue
+            s2 = d_q / (d_q + d_a)
+            q2x, q2y = q1x + s2 * (ipx - q1x), q1y + s2 * (ipy - q1y)
+            if not _on_face(fc, f2, q2x, q2y):
+                continue
+            h_tot = math.sqrt(h_sq)
+            length = math.sqrt(h_sq + dz * dz)
+            h1 = math.hypot(q1x - tx, q1y - ty)
+            h2 = math.hypot(q2x - q1x, q2y - q1y)
+            z1 = tz + dz * h1 / h_tot
+            z2 = tz + dz * (h1 + h2) / h_tot
+            if z1 < 0.0 or z1 > fc[f1, 6] or z2 < 0.0 or z2 > fc[f2, 6]:
+                continue
+            k = h_tot / length
+            loss = reflection_loss_db(d_t / h1 * k, opts.permittivity)
+            loss += reflection_loss_db(d_q / h2 * k, opts.permittivity)
+            metric = 20.0 * math.log10(length) + loss
+            if metric >= best_m:
+                continue
+            if not (clear_leg(pr, tx, ty, tz, q1x, q1y, z1, False, True)
+                    and clear_leg(pr, q1x, q1y, z1, q2x, q2y, z2, True, True)
+                    and clear_leg(pr, q2x, q2y, z2, ax, ay, az, True, False)):  # fmt: skip
+                continue
+            best_m = metric
+            bound = min(10.0 ** (best_m / 20.0), opts.max_range_m)
+            out[0], out[1], out[2] = metric, length, loss
+            out[3], out[4], out[5], out[6] = q1x, q1y, q2x, q2y
+    return best_m
+
+
+@njit(cache=True, inline="always")
+def _edge_candidate(pr, k, e1x, e1y, e2x, e2y, tag, anc, wavelength, bound_sq, cand, n):
+    """Path T → E₁ (→ E₂) → A around prism k (E₂ = E₁ for a single edge), module docstring;
+    fills ``cand[n]`` = (metric, length, loss, e1x, e1y, e2x, e2y, z1, z2) and returns the metric
+    (inf when the geometry gives no path or L² ≥ ``bound_sq``)."""
+    tx, ty, tz = tag[0], tag[1], tag[2]
+    ax, ay, az = anc[0], anc[1], anc[2]
+    cx, cy = pr[k, 0], pr[k, 1]
+    single = e1x == e2x and e1y == e2y
+    if single:
+        if not _wraps(cx, cy, e1x, e1y, tx, ty, ax, ay):
+            return np.inf
+    elif not (_wraps(cx, cy, e1x, e1y, tx, ty, e2x, e2y) and _wraps(cx, cy, e2x, e2y, e1x, e1y, ax, ay)):
+        return np.inf
+    h1 = math.hypot(e1x - tx, e1y - ty)
+    hm = math.hypot(e2x - e1x, e2y - e1y)
+    h3 = math.hypot(ax - e2x, ay - e2y)
+    h_tot = h1 + hm + h3
+    dz = az - tz
+    length_sq = h_tot * h_tot + dz * dz
+    if length_sq >= bound_sq:
+        return np.inf
+    length = math.sqrt(length_sq)
+    z1 = tz + dz * h1 / h_tot
+    z2 = tz + dz * (h1 + hm) / h_tot
+    if min(z1, z2) < 0.0 or max(z1, z2) > pr[k, 8]:
+        return np.inf
+    bend = _bend(tx, ty, e1x, e1y, ax, ay) if single else (
+        _bend(tx, ty, e1x, e1y, e2x, e2y) + _bend(e1x, e1y, e2x, e2y, ax, ay))  # fmt: skip
+    loss = edge_loss_db(bend, h1 + 0.5 * hm, h3 + 0.5 * hm, wavelength)
+    metric = 20.0 * math.log10(length) + loss
+    cand[n, 0], cand[n, 1], cand[n, 2] = metric, length, loss
+    cand[n, 3], cand[n, 4], cand[n, 5], cand[n, 6], cand[n, 7], cand[n, 8] = e1x, e1y, e2x, e2y, z1, z2
+    return metric
+
+
+@njit(cache=True, inline="always")
+def _sees(front, f_prev, f_next):
+    """A point sees a corner of a convex prism (outside it) when it is in front of one of the
+    corner's two faces."""
+    return front[f_prev] > 0.0 or front[f_next] > 0.0
+
+
+@njit(cache=True)
+def front_distances(fc, x, y, front):
+    """δ = (p − p₀)·n of the point (x, y) for every face, into ``front`` (F,)."""
+    for f in range(fc.shape[0]):
+        front[f] = _front(fc, f, x, y)
+
+
+@njit(cache=True)
+def best_diffraction(pr, fc, tag, anc, opts, best_m, out, cand, ft, fa):
+    """Strongest clear diffraction path (single corner, or both corners of one face in either
+    order) whose metric beats ``best_m``; same ``out`` layout as :func:`best_double_reflection`.
+    ``cand`` is a (12 P, 9) scratch array; ``ft`` / ``fa`` the tag's and the anchor's
+    :func:`front_distances`. Candidates are checked in increasing metric."""
+    n = 0
+    bound = opts.max_range_m if best_m > 20.0 * math.log10(opts.max_range_m) else 10.0 ** (best_m / 20.0)
+    b2 = bound * bound * (1.0 + 1e-12)
+    lam = opts.wavelength_m
+    for k in range(pr.shape[0]):
+        for j in range(4):
+            f, fp, fn = 4 * k + j, 4 * k + (j + 3) % 4, 4 * k + (j + 1) % 4
+            p0x, p0y, p1x, p1y = fc[f, 0], fc[f, 1], fc[f, 2], fc[f, 3]
+            t0, t1 = _sees(ft, fp, f), _sees(ft, f, fn)
+            a0, a1 = _sees(fa, fp, f), _sees(fa, f, fn)
+            if t0 and a0 and _edge_candidate(pr, k, p0x, p0y, p0x, p0y, tag, anc, lam, b2, cand, n) < best_m:
+                n += 1
+            if t0 and a1 and _edge_candidate(pr, k, p0x, p0y, p1x, p1y, tag, anc, lam, b2, cand, n) < best_m:
+                n += 1
+            if t1 and a0 and _edge_candidate(pr, k, p1x, p1y, p0x, p0y, tag, anc, lam, b2, cand, n) < best_m:
+                n += 1
+    tx, ty, tz = tag[0], tag[1], tag[2]
+    ax, ay, az = anc[0], anc[1], anc[2]
+    while n > 0:
+        i_best = 0
+        for i in range(1, n):
+            if cand[i, 0] < cand[i_best, 0]:
+                i_best = i
+        c = cand[i_best]
+        if clear_leg(pr, tx, ty, tz, c[3], c[4], c[7], False, True) and clear_leg(
+            pr, c[5], c[6], c[8], ax, ay, az, True, False
+        ):
+            out[:] = c[:7]
+            return c[0]
+        n -= 1
+        cand[i_best, :] = cand[n, :]
+    return best_m
+
+
+def wavelength_m(frequency_hz: float) -> float:
+    """Carrier wavelength λ = c / f [m]."""
+    return SPEED_OF_LIGHT_MPS / float(frequency_hz)
+
+
+__all__ = [
+    "SPEED_OF_LIGHT_MPS",
+    "best_diffraction",
+    "best_double_reflection",
+    "edge_loss_db",
+    "front_distances",
+    "knife_edge_loss_db",
+    "reflection_loss_db",
+    "wavelength_m",
+]
