@@ -267,7 +267,12 @@ def channel_fit_cmd(
     base: Annotated[str, typer.Option("--base", help="Profile for classes without data, or none.")] = (
         "gtec-2020"
     ),
-    nlos_hard_offset: Annotated[str, typer.Option("--nlos-hard-offset", help="zero (paper) | fit.")] = "zero",
+    nlos_hard_offset: Annotated[
+        str,
+        typer.Option(
+            "--nlos-hard-offset", help="zero (paper) | fit | path (over the replica's traced path)."
+        ),
+    ] = "zero",
     range_column: RangeColumn = "dist_m",
     name: Annotated[str | None, typer.Option("--name", help="Profile name (default: file stem).")] = None,
 ) -> None:
@@ -315,20 +320,29 @@ def channel_replica_cmd(
     out: Annotated[Path, typer.Option("--out", help="Output directory (created).")],
     profile: Annotated[str, typer.Option("--profile", help="Channel profile name or file.")] = "gtec-2020",
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the simulated draws.")] = 0,
+    profile_extended: Annotated[
+        str | None,
+        typer.Option("--profile-extended", help="Profile of order 2 + diffraction (default: --profile)."),
+    ] = None,
+    split: Annotated[str, typer.Option("--split", help="auto | holdout | all placements compared.")] = "auto",
 ) -> None:
-    """Apartment replica: tracer class vs data-set label (confusion), range errors side by side."""
+    """Apartment replica: tracer class vs data-set label (confusion), range errors side by side,
+    for the paper's single bounce and for order 2 + diffraction."""
     from .commands.channel import replica_to_dir
 
-    s = replica_to_dir(data, profile, out, seed=seed)
-    typer.echo(f"tracer class vs label over {sum(map(sum, s['matrix']))} placements ({s['walls']} walls):")
-    typer.echo("label \\ tracer " + " ".join(f"{c:>9}" for c in s["columns"]))
-    for name, row in zip(s["rows"], s["matrix"], strict=True):
-        typer.echo(f"{name:<15} " + " ".join(f"{v:>9}" for v in row))
-    for name, r in s["range_error_m"].items():
-        ks = "-" if r["ks"] is None else f"{r['ks']:.3f}"
-        w1 = "-" if r["wasserstein"] is None else f"{r['wasserstein']:.3f}"
-        typer.echo(f"  {name:<9} range error: measured n={r['n_measured']}, simulated n={r['n_simulated']}, "
-                   f"KS {ks}, W1 {w1} m")  # fmt: skip
+    s = replica_to_dir(data, profile, out, seed=seed, extended_profile=profile_extended, split=split)
+    for key, title in (("order1", "order 1 (paper)"), ("order2_diffraction", "order 2 + diffraction")):
+        o = s["orders"][key]
+        typer.echo(f"{title}: tracer class vs label over {sum(map(sum, o['matrix']))} placements "
+                   f"({o['walls']} walls), profile {o['profile']}:")  # fmt: skip
+        typer.echo("label \\ tracer " + " ".join(f"{c:>9}" for c in o["columns"]))
+        for name, row in zip(o["rows"], o["matrix"], strict=True):
+            typer.echo(f"{name:<15} " + " ".join(f"{v:>9}" for v in row))
+        for name, r in o["range_error_m"].items():
+            ks = "-" if r["ks"] is None else f"{r['ks']:.3f}"
+            w1 = "-" if r["wasserstein"] is None else f"{r['wasserstein']:.3f}"
+            typer.echo(f"  {name:<9} range error ({s['split']}): measured n={r['n_measured']}, "
+                       f"simulated n={r['n_simulated']}, KS {ks}, W1 {w1} m")  # fmt: skip
     typer.echo(f"wrote {out}/replica.json and {s['figures'][0]}")
 
 

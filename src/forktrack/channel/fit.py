@@ -11,8 +11,10 @@ spread). Folds are drawn by *group* (static set-up), so repeated samples of one 
 sit on both sides of a fold. The best trial is refitted on all training rows.
 
 Grid tables (profile step, ``linear`` interpolation): offset_c(L) = μ(L) (0 for NLOS-hard by
-default, as the paper: the tracer's bounce path supplies the excess); σ, RSS mean and RSS σ are
-sampled at L' as the sensor looks them up: value(L') = fit(L' − offset(L')) (first-order inverse of
+default, as the paper: the tracer's bounce path supplies the excess; ``path``: μ is the residual
+over the path length the replica's tracer gives each NDP placement, :mod:`.replica_paths`); σ, RSS
+mean and RSS σ are sampled at L' as the sensor looks them up: value(L') = fit(L' − offset(L'))
+(first-order inverse of
 L' = L + offset(L)). Outside the data's span the curves are plateaus. ``min_power_dbm`` is the
 0.1 % quantile of the measured RSS (floored to 0.5 dB), ``max_range_m`` the longest measured
 distance. Classes without data take the ``base`` profile's curves (listed in ``notes``).
@@ -38,6 +40,9 @@ from .mlp import LOG_VAR_CLIP, gaussian_nll, grid_tables, hetero_predict, net_to
 from .profile import CLASS_KEYS, ChannelProfile
 
 QUANTITIES = ("range", "rss")
+#: NLOS-hard offset modes: paper's 0 | fitted excess over the direct distance | residual over the
+#: traced path (the table's NLOS-hard distances are path lengths, :mod:`.replica_paths`)
+NLOS_HARD_OFFSETS = ("zero", "fit", "path")
 MIN_CLASS_ROWS = 20
 INNER_FOLDS = 3  #: grouped folds of the out-of-group residuals behind the variance network
 _LOG_EPS = 1e-4  # added to squared standardised residuals before the log
@@ -63,7 +68,7 @@ class FitConfig:
     max_units: int = 16
     max_iter: int = 100  #: L-BFGS iterations per network (more rarely helps: see docs)
     workers: int = 1  #: processes running the (class, quantity) studies
-    nlos_hard_offset: str = "zero"  #: "zero" (paper) or "fit"
+    nlos_hard_offset: str = "zero"  #: "zero" (paper), "fit" (excess over d) or "path" (over traced L)
     base: str | None = "gtec-2020"  #: profile for classes without data (None: error)
     holdout: float = 0.25  #: fraction of each class's groups held out for `validate`
     min_power_dbm: float | None = None  #: override of the data-derived power floor [dBm]
@@ -328,16 +333,19 @@ def fit_profile(
     held: MeasurementTable | None = None,
     held_groups: list[str] | None = None,
     progress: Progress | None = None,
+    nlos_hard_geometry: dict[str, Any] | None = None,
 ) -> ChannelProfile:
-    """Fit a :class:`ChannelProfile` to the training rows (``held``: held-out rows, scored only)."""
+    """Fit a :class:`ChannelProfile` to the training rows (``held``: held-out rows, scored only).
+    ``nlos_hard_geometry`` (with ``nlos_hard_offset="path"``: the rows' distances are traced path
+    lengths) describes that geometry; it is stored in ``extras.nlos_hard_geometry``."""
     import optuna
     import sklearn
 
     from .. import __version__
     from . import get_profile
 
-    if cfg.nlos_hard_offset not in ("zero", "fit"):
-        raise DataError(f"nlos_hard_offset must be zero or fit, got {cfg.nlos_hard_offset!r}")
+    if cfg.nlos_hard_offset not in NLOS_HARD_OFFSETS:
+        raise DataError(f"nlos_hard_offset must be zero, fit or path, got {cfg.nlos_hard_offset!r}")
     held = held if held is not None else train.select(np.zeros(len(train), bool))
     present = [c for c in range(3) if np.sum(train.link_class == c) >= MIN_CLASS_ROWS]
     missing = [c for c in range(3) if c not in present]
@@ -362,6 +370,10 @@ def fit_profile(
     notes = [f"{LINK_CLASS_NAMES[c]}: no data, curves of base profile {cfg.base}" for c in missing]
     if 2 in present and cfg.nlos_hard_offset == "zero":
         notes.append("nlos_hard: offset 0 (paper §3); the fitted excess is in extras.classes.nlos_hard.range")
+    if 2 in present and cfg.nlos_hard_offset == "path":
+        notes.append("nlos_hard: curves of the traced path length L (replica geometry, order 2 + "
+                     "diffraction); offset = residual r − L; use with scene.max_bounces 2, "
+                     "scene.diffraction true")  # fmt: skip
     classes = {CLASS_KEYS[c]: fits[c] for c in present}
     for c in missing:
         classes[CLASS_KEYS[c]] = {"from_base": cfg.base}
@@ -380,6 +392,8 @@ def fit_profile(
         },
         "classes": classes,
     }  # fmt: skip
+    if nlos_hard_geometry is not None:
+        extras["nlos_hard_geometry"] = nlos_hard_geometry
     return ChannelProfile(
         name=name, grid_m=grid, min_power_dbm=_power_floor(fitted, cfg), max_range_m=float(max_range),
         interpolation="linear", source="forktrack channel fit: " + ", ".join(sorted(set(train.source))),

@@ -9,7 +9,9 @@ fitted (least squares) to the diamonds' centres and the positions in ``anchors.c
 width in metres (≈ 0.12 m), wall height 2.6 m, tag and anchor at 1.0 m (the data set gives no
 heights). Furniture is not in the plan, so links labelled NLOS because of furniture come out LOS.
 
-:func:`class_confusion` traces every file's anchor–tag link and counts (label, tracer class).
+:func:`class_confusion` traces every file's anchor–tag link and counts (label, tracer class), with
+the paper's single bounce or with the paths beyond it (second-order reflections, diffraction:
+:mod:`forktrack.scene.paths`); :func:`replica_comparison` adds the range errors.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ from ..streams import LINK_CLASS_NAMES
 from .datasets import KOLAKOWSKI, KOLAKOWSKI_LABELS
 
 KOLAKOWSKI_PREFIX = f"{KOLAKOWSKI}:"
+#: EVK1000 carrier of the data set: DW1000 channel 2 (README), for the diffraction loss
+REPLICA_FREQUENCY_HZ = 3.9936e9
 
 WALL_RGB = b"0.501961 0.501961 0.501961 RG"
 _NUM = rb"(-?\d+(?:\.\d+)?)"
@@ -134,14 +138,7 @@ def apartment_plan(root: str | Path) -> dict[str, Any]:
             "fit_residual_max_m": float(resid.max()), "m_per_pt": scale}  # fmt: skip
 
 
-def class_confusion(root: str | Path, *, height_m: float = 1.0) -> dict[str, Any]:
-    """Trace every measured anchor–tag pair in the replica; confusion of label vs tracer class."""
-    from ..scene.building import build_scene
-    from ..scene.tracer import trace_links
-
-    root = Path(root)
-    plan = apartment_plan(root)
-    scene = build_scene(plan["walls"])
+def _placements(root: Path) -> tuple[dict[int, tuple[int, int]], dict[int, str]]:
     with open(root / "original" / "pairs.csv", newline="") as f:
         pairs = {
             int(r["file_number"]): (int(r["anchor_location"]), int(r["tag_location"]))
@@ -149,46 +146,70 @@ def class_confusion(root: str | Path, *, height_m: float = 1.0) -> dict[str, Any
         }
     with open(root / "original" / "labels.csv", newline="") as f:
         labels = {int(r["file_id"]): r["label"].strip() for r in csv.DictReader(f)}
+    return pairs, labels
+
+
+def class_confusion(
+    root: str | Path, *, height_m: float = 1.0, max_bounces: int = 1, diffraction: bool = False
+) -> dict[str, Any]:
+    """Trace every measured anchor–tag pair in the replica; confusion of label vs tracer class.
+    ``max_bounces`` / ``diffraction`` choose the tracer's indirect paths (``scene`` keys); the
+    carrier is the data set's DW1000 channel 2 (:data:`REPLICA_FREQUENCY_HZ`)."""
+    from ..scene import PathKind, build_scene, trace_links
+
+    root = Path(root)
+    plan = apartment_plan(root)
+    scene = build_scene(plan["walls"])
+    pairs, labels = _placements(root)
     matrix = np.zeros((3, 4), dtype=int)  # rows: data-set label class, columns: tracer class
     links = []
     for fid in sorted(pairs):
         a, t = pairs[fid]
         tr = trace_links(
-            scene, np.array([*plan["tags"][t], height_m]), np.array([[*plan["anchors"][a], height_m]])
-        )
+            scene, np.array([*plan["tags"][t], height_m]), np.array([[*plan["anchors"][a], height_m]]),
+            max_bounces=max_bounces, diffraction=diffraction, frequency_hz=REPLICA_FREQUENCY_HZ,
+        )  # fmt: skip
         c_true, c_sim = int(KOLAKOWSKI_LABELS[labels[fid]]), int(tr.link_class[0, 0])
         matrix[c_true, c_sim] += 1
-        path = float(tr.path_m[0, 0])
+        path, loss = float(tr.path_m[0, 0]), float(tr.loss_db[0, 0])
         links.append({
             "file_id": fid, "label": LINK_CLASS_NAMES[c_true], "tracer": LINK_CLASS_NAMES[c_sim],
+            "path_kind": PathKind(int(tr.path_kind[0, 0])).name.lower(),
             "distance_m": float(tr.distance_m[0, 0]), "path_m": path if np.isfinite(path) else None,
+            "loss_db": loss if np.isfinite(loss) else None,
         })  # fmt: skip
     return {
         "rows": list(LINK_CLASS_NAMES[:3]), "columns": list(LINK_CLASS_NAMES), "matrix": matrix.tolist(),
         "agreement": float(np.trace(matrix[:, :3]) / matrix.sum()), "links": links,
         "walls": len(plan["walls"]), "fit_residual_max_m": plan["fit_residual_max_m"],
+        "tracer": {"max_bounces": max_bounces, "diffraction": diffraction},
     }  # fmt: skip
 
 
-def replica_comparison(root: str | Path, profile, *, seed: int = 0) -> dict[str, Any]:
-    """:func:`class_confusion` plus, for every placement with rangings, as many simulated ranges
-    (tracer class and path, ``profile``) as were measured; range errors r − d [m] (d the direct
-    distance) compared per data-set label (KS, W₁; links the tracer puts OUT have no simulated
-    ranges). Returns the JSON-ready summary and the per-label error samples."""
+def replica_comparison(
+    root: str | Path, profile, *, seed: int = 0, max_bounces: int = 1, diffraction: bool = False,
+    groups: list[str] | None = None,
+) -> dict[str, Any]:  # fmt: skip
+    """:func:`class_confusion` plus, for every placement with rangings (only those in ``groups``,
+    ``"kolakowski:<file_id>"``, when given), as many simulated ranges (tracer class and path,
+    ``profile``) as were measured; range errors r − d [m] (d the direct distance) compared per
+    data-set label (KS, W₁; links the tracer puts OUT have no simulated ranges). Returns the
+    JSON-ready summary and the per-label error samples."""
     from ..sensors.uwb import simulate_ranges
     from .datasets import read_kolakowski
     from .validate import compare
 
-    conf = class_confusion(root)
+    conf = class_confusion(root, max_bounces=max_bounces, diffraction=diffraction)
     table = read_kolakowski(root)
     rng = np.random.default_rng(seed)
     meas: dict[str, list] = {k: [] for k in LINK_CLASS_NAMES[:3]}
     sim: dict[str, list] = {k: [] for k in LINK_CLASS_NAMES[:3]}
     for link in conf["links"]:
-        rows = table.group == f"{KOLAKOWSKI_PREFIX}{link['file_id']}"
+        group = f"{KOLAKOWSKI_PREFIX}{link['file_id']}"
+        rows = table.group == group
         n = int(rows.sum())
         link["rangings"] = n
-        if n == 0:
+        if n == 0 or (groups is not None and group not in groups):
             continue
         e = table.error_m[rows]
         meas[link["label"]].append(e)
@@ -205,25 +226,33 @@ def replica_comparison(root: str | Path, profile, *, seed: int = 0) -> dict[str,
     cat = {k: (np.concatenate(v) if v else np.empty(0)) for k, v in meas.items()}
     cat_s = {k: (np.concatenate(v) if v else np.empty(0)) for k, v in sim.items()}
     conf["profile"] = profile.name
+    conf["compared_groups"] = "all" if groups is None else sorted(groups)
     conf["range_error_m"] = {k: compare(cat[k], cat_s[k]) for k in cat}
     return conf | {"_samples": (cat, cat_s)}
 
 
-def write_replica_figure(summary: dict[str, Any], out_dir: Path) -> Path:
-    """Measured vs simulated range-error distributions per label, side by side (box plots)."""
+def write_replica_figure(summaries: dict[str, dict[str, Any]], out_dir: Path) -> Path:
+    """Measured vs simulated range-error distributions per label, one simulated box per entry of
+    ``summaries`` (name → :func:`replica_comparison` result), side by side."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    meas, sim = summary["_samples"]
+    runs = list(summaries.items())
+    meas = runs[0][1]["_samples"][0]
     names = [k for k in meas if meas[k].size]
-    fig, ax = plt.subplots(figsize=(7, 4))
+    width = len(runs) + 2
+    fig, ax = plt.subplots(figsize=(3 + 2.2 * len(names) * (len(runs) + 1) / 2, 4.2))
     for i, k in enumerate(names):
-        data = [meas[k], sim[k] if sim[k].size else np.array([np.nan])]
-        ax.boxplot(data, positions=[3 * i, 3 * i + 1], widths=0.8, showfliers=False)
-    ax.set_xticks([3 * i + 0.5 for i in range(len(names))], [f"{k}\nmeasured | simulated" for k in names])
-    ax.set(ylabel="range error r − d [m]", title=f"Kolakowski apartment replica ({summary['profile']})")
+        data = [meas[k]] + [s["_samples"][1][k] if s["_samples"][1][k].size else np.array([np.nan])
+                            for _, s in runs]  # fmt: skip
+        ax.boxplot(data, positions=[width * i + j for j in range(len(data))], widths=0.8, showfliers=False)
+    label = " | ".join(["measured", *(n for n, _ in runs)])
+    ax.set_xticks([width * i + 0.5 * len(runs) for i in range(len(names))], [f"{k}\n{label}" for k in names],
+                  fontsize=7)  # fmt: skip
+    profiles = ", ".join(sorted({s["profile"] for _, s in runs}))
+    ax.set(ylabel="range error r − d [m]", title=f"Kolakowski apartment replica ({profiles})")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     p = Path(out_dir) / "replica_range_error.png"

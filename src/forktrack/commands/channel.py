@@ -36,9 +36,12 @@ def fit_to_file(data: Sequence[str | Path], out: Path, cfg, *, name: str | None 
     table = read_all(data, range_column=range_column)
     held_groups = fitmod.holdout_groups(table, cfg.holdout, cfg.seed)
     held = np.isin(table.group, held_groups)
+    geometry = None
+    if cfg.nlos_hard_offset == "path":
+        table, geometry = _traced_nlos_hard(table, data, held)
     profile = fitmod.fit_profile(
         table.select(~held), cfg, name=name or out.stem, held=table.select(held), held_groups=held_groups,
-        progress=progress,
+        progress=progress, nlos_hard_geometry=geometry,
     )  # fmt: skip
     out.parent.mkdir(parents=True, exist_ok=True)
     channel.save_profile(profile, out)
@@ -53,6 +56,16 @@ def fit_to_file(data: Sequence[str | Path], out: Path, cfg, *, name: str | None 
                for s in ("cv_nll", "baseline_cv_nll", "holdout_nll")},
         }  # fmt: skip
     return report
+
+
+def _traced_nlos_hard(table, data, held: np.ndarray):
+    """NLOS-hard distances → traced path lengths of the Kolakowski replica (order 2 + diffraction),
+    and the geometry summary (per path kind, on the training rows) stored in the profile."""
+    from ..channel.replica_paths import EXTENDED, kolakowski_root, path_kind_summary, with_traced_paths
+
+    traced, links = with_traced_paths(table, kolakowski_root(list(data)))
+    summary = path_kind_summary(traced.select(~held), links)
+    return traced, {"scene": "kolakowski-2018-apartment replica", "tracer": dict(EXTENDED), **summary}
 
 
 def fit_with_progress(data, out: Path, cfg, **kw) -> dict[str, Any]:
@@ -155,16 +168,26 @@ def summary_lines(summary: dict[str, Any]) -> list[str]:
     return lines
 
 
-def replica_to_dir(data: str | Path, profile_name: str, out: Path, *, seed: int = 0) -> dict[str, Any]:
-    """Kolakowski apartment replica: confusion of tracer class vs label, range errors side by side;
-    writes replica.json and replica_range_error.png to ``out``."""
+def replica_to_dir(data: str | Path, profile_name: str, out: Path, *, seed: int = 0,
+                   extended_profile: str | None = None, split: str = "auto") -> dict[str, Any]:  # fmt: skip
+    """Kolakowski apartment replica, order 1 (``profile_name``) and order 2 + diffraction
+    (``extended_profile``, default the same): confusion of tracer class vs label, range errors on
+    the placements the extended profile held out; writes replica.json (order 1 at the top level
+    as before, both under ``orders``) and replica_range_error.png to ``out``."""
     from ..channel import get_profile
-    from ..channel.replica import replica_comparison, write_replica_figure
+    from ..channel.replica import write_replica_figure
+    from ..channel.replica_paths import side_by_side
 
-    summary = replica_comparison(data, get_profile(profile_name), seed=seed)
+    profile = get_profile(profile_name)
+    ext = get_profile(extended_profile) if extended_profile else profile
+    both = side_by_side(data, profile, ext, seed=seed, split=split)
     out.mkdir(parents=True, exist_ok=True)
-    fig = write_replica_figure(summary, out)
-    summary.pop("_samples")
-    summary["figures"] = [fig.name]
+    runs = {"order 1": both["order1"], "order 2 + diffraction": both["order2_diffraction"]}
+    fig = write_replica_figure(runs, out)
+    orders = {}
+    for key in ("order1", "order2_diffraction"):
+        both[key].pop("_samples")
+        orders[key] = both[key]
+    summary = dict(orders["order1"]) | {"orders": orders, "split": both["split"], "figures": [fig.name]}
     _atomic_json(summary, out / "replica.json")
     return summary

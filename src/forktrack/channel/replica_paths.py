@@ -1,0 +1,119 @@
+"""NLOS-hard through the replica's geometry: traced path lengths for the no-direct-path rows, the
+per-path-kind residuals, and the order-1 vs order-2 + diffraction comparison.
+
+The Kolakowski data give, per placement, the direct distance d and the measured ranges r. In the
+apartment replica (:mod:`.replica`) the tracer with second-order reflections and diffraction
+(:data:`EXTENDED`) gives each NDP ("no direct path") placement its strongest path: length L [m],
+kind (reflection, double reflection, diffraction) and interaction loss ℓ [dB]. For fitting
+(`channel fit --nlos-hard-offset path`) the NLOS-hard rows' distance becomes L, so the fitted
+offset is the residual r − L (the bounce excess L − d comes from the scene, the residual from the
+data) and the RSS curve is a function of L; rows whose placement the tracer does not call NLOS-hard
+keep L = d. :func:`path_kind_summary` reports, per path kind, the residual r − L and the RSS, and the
+least-squares RSS model P = a + b·20 log₁₀(L / 1 m) + c·ℓ over the NLOS-hard placements'
+means [dBm] (b ≈ −1 and c ≈ −1 would be free space plus the tracer's interaction loss).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import DataError
+from ..streams import LinkClass
+from .datasets import MeasurementTable
+from .replica import KOLAKOWSKI_PREFIX, class_confusion, replica_comparison
+
+#: the tracer settings of the extended model (``scene.max_bounces: 2``, ``scene.diffraction: true``)
+EXTENDED = {"max_bounces": 2, "diffraction": True}
+#: the paper's model (the defaults)
+ORDER1 = {"max_bounces": 1, "diffraction": False}
+_HARD = int(LinkClass.NLOS_HARD)
+
+
+def kolakowski_root(paths: list[str | Path]) -> Path:
+    """The one Kolakowski apartment folder among ``paths`` (its floor plan gives the geometry)."""
+    roots = [Path(p) for p in paths if (Path(p) / "original" / "dataset_description.pdf").is_file()]
+    if len(roots) != 1:
+        raise DataError(
+            f"--nlos-hard-offset path needs exactly one kolakowski-2018-apartment folder among the data, "
+            f"got {len(roots)}",
+            field="DATA",
+        )
+    return roots[0]
+
+
+def traced_hard_paths(root: str | Path, trace: dict | None = None) -> dict[str, dict[str, Any]]:
+    """Per placement group ``kolakowski:<file_id>`` the tracer's class, path kind, L and ℓ."""
+    conf = class_confusion(root, **(trace or EXTENDED))
+    return {f"{KOLAKOWSKI_PREFIX}{k['file_id']}": k for k in conf["links"]}
+
+
+def with_traced_paths(table: MeasurementTable, root: str | Path) -> tuple[MeasurementTable, dict]:
+    """The table with every NLOS-hard Kolakowski row's distance replaced by its traced path L
+    (order 2 + diffraction) when the tracer calls that placement NLOS-hard; and the traced links."""
+    links = traced_hard_paths(root)
+    dist = table.true_dist_m.copy()
+    for g in np.unique(table.group[table.link_class == _HARD]):
+        link = links.get(str(g))
+        if link is not None and link["tracer"] == "nlos_hard":
+            dist[(table.group == g) & (table.link_class == _HARD)] = link["path_m"]
+    cols = {k: getattr(table, k) for k in ("range_m", "rss_dbm", "fp_dbm", "link_class", "group", "source")}
+    return MeasurementTable(true_dist_m=dist, **cols, provenance=table.provenance), links
+
+
+def path_kind_summary(table: MeasurementTable, links: dict[str, dict]) -> dict[str, Any]:
+    """Per path kind of the NLOS-hard rows: placements, rows, residual r − L mean / σ [m], RSS mean
+    [dBm]; and the RSS model P = a + b·20 log₁₀ L + c·ℓ fitted to the placements' mean RSS."""
+    hard = table.select(table.link_class == _HARD)
+    kinds: dict[str, dict[str, Any]] = {}
+    design, target = [], []
+    for g in np.unique(hard.group):
+        link = links.get(str(g))
+        if link is None or link["tracer"] != "nlos_hard":
+            continue
+        rows = hard.group == g
+        k = kinds.setdefault(link["path_kind"], {"placements": 0, "rows": 0, "_res": [], "_rss": []})
+        k["placements"] += 1
+        k["rows"] += int(rows.sum())
+        k["_res"].append(hard.error_m[rows])
+        k["_rss"].append(hard.rss_dbm[rows])
+        design.append([1.0, 20.0 * np.log10(link["path_m"]), link["loss_db"]])
+        target.append(float(np.nanmean(hard.rss_dbm[rows])))
+    for k in kinds.values():
+        res, rss = np.concatenate(k.pop("_res")), np.concatenate(k.pop("_rss"))
+        k.update(residual_mean_m=float(res.mean()), residual_std_m=float(res.std()),
+                 rss_mean_dbm=float(np.nanmean(rss)))  # fmt: skip
+    out: dict[str, Any] = {"kinds": kinds, "rss_model": None}
+    if len(target) >= 4:
+        coef, *_ = np.linalg.lstsq(np.array(design), np.array(target), rcond=None)
+        resid = np.array(target) - np.array(design) @ coef
+        out["rss_model"] = {
+            "a_dbm": float(coef[0]), "b_per_db_of_path": float(coef[1]),
+            "c_per_db_of_interaction": float(coef[2]),
+            "rms_residual_db": float(np.sqrt(np.mean(resid**2))), "placements": len(target),
+        }  # fmt: skip
+    return out
+
+
+def held_out_groups(profile) -> list[str] | None:
+    """The Kolakowski groups a fitted profile held out of its fit (None when it lists none)."""
+    groups = profile.extras.get("fit", {}).get("holdout_groups", []) if profile.extras else []
+    groups = [g for g in groups if str(g).startswith(KOLAKOWSKI_PREFIX)]
+    return groups or None
+
+
+def side_by_side(root: str | Path, profile, extended_profile, *, seed: int, split: str) -> dict[str, Any]:
+    """The replica for the paper's order 1 (``profile``) and for order 2 + diffraction
+    (``extended_profile``), on the same placements: those ``extended_profile`` held out of its fit
+    (``split="holdout"``, or ``"auto"`` when it lists some), or all (``"all"``)."""
+    if split not in ("auto", "holdout", "all"):
+        raise DataError(f"must be auto, holdout or all, got {split!r}", field="--split")
+    groups = None if split == "all" else held_out_groups(extended_profile)
+    if split == "holdout" and groups is None:
+        raise DataError("the profile lists no held-out Kolakowski set-ups (fit with --holdout > 0)",
+                        field="--profile-extended")  # fmt: skip
+    o1 = replica_comparison(root, profile, seed=seed, groups=groups, **ORDER1)
+    o2 = replica_comparison(root, extended_profile, seed=seed, groups=groups, **EXTENDED)
+    return {"order1": o1, "order2_diffraction": o2, "split": "all" if groups is None else "holdout"}

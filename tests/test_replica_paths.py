@@ -1,0 +1,88 @@
+"""NLOS-hard through the Kolakowski replica: traced paths of the no-direct-path placements, the
+per-path-kind summary, the path-residual fit and the side-by-side replica (real data)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from forktrack.cli import main
+
+_ROOT = Path(__file__).resolve().parents[1]
+_CANDIDATES = [_ROOT / ".." / "shared" / "data", _ROOT / ".." / ".." / "shared" / "data"]
+KOLA = next((p / "kolakowski-2018-apartment" for p in _CANDIDATES
+             if (p / "kolakowski-2018-apartment" / "ranging_records.csv").is_file()), None)  # fmt: skip
+need_kola = pytest.mark.skipif(KOLA is None, reason="shared data not present")
+
+
+@need_kola
+def test_extended_tracer_finds_the_no_direct_path_placements():
+    from forktrack.channel.replica import class_confusion
+
+    o1 = np.array(class_confusion(KOLA)["matrix"])
+    o2 = class_confusion(KOLA, max_bounces=2, diffraction=True)
+    m = np.array(o2["matrix"])
+    assert o1[2, 2] == 2 and o1[2, 3] == 19  # the paper's single bounce: NDP mostly out of range
+    assert m[2, 2] >= 18  # issue target: ≥ 18 of the 23 NDP placements NLOS-hard
+    assert m[0, 0] == o1[0, 0] == 12 and m[1, 1] == o1[1, 1] == 15  # LOS / NLOS-soft unchanged
+    assert m[:, 3].sum() == 0  # nothing out of range in a 9 m apartment
+    hard = [k for k in o2["links"] if k["tracer"] == "nlos_hard"]
+    assert all(k["path_m"] >= k["distance_m"] - 1e-9 and k["loss_db"] > 0 for k in hard)
+    assert {k["path_kind"] for k in hard} <= {"reflection", "double_reflection", "diffraction"}
+
+
+@need_kola
+def test_traced_paths_replace_only_the_nlos_hard_distances():
+    from forktrack.channel.datasets import read_kolakowski
+    from forktrack.channel.replica_paths import path_kind_summary, with_traced_paths
+
+    table = read_kolakowski(KOLA)
+    traced, links = with_traced_paths(table, KOLA)
+    hard = table.link_class == 2
+    assert np.array_equal(traced.true_dist_m[~hard], table.true_dist_m[~hard])
+    assert np.array_equal(traced.range_m, table.range_m)
+    for g in np.unique(table.group[hard]):
+        rows = table.group == g
+        link = links[str(g)]
+        expected = link["path_m"] if link["tracer"] == "nlos_hard" else table.true_dist_m[rows][0]
+        assert np.allclose(traced.true_dist_m[rows], expected)
+    s = path_kind_summary(traced, links)
+    n_traced_hard = sum(1 for g in np.unique(table.group[hard]) if links[str(g)]["tracer"] == "nlos_hard")
+    assert sum(k["placements"] for k in s["kinds"].values()) == n_traced_hard
+    rows_hard = sum(k["rows"] for k in s["kinds"].values())
+    assert rows_hard == sum(int((table.group == g).sum()) for g in np.unique(table.group[hard])
+                            if links[str(g)]["tracer"] == "nlos_hard")  # fmt: skip
+    assert s["rss_model"]["placements"] == n_traced_hard
+
+
+@need_kola
+def test_cli_replica_side_by_side(tmp_path, capsys):
+    assert main(["channel", "replica", str(KOLA), "--out", str(tmp_path), "--split", "all"]) == 0
+    out = capsys.readouterr().out
+    assert "order 1 (paper)" in out and "order 2 + diffraction" in out
+    doc = json.loads((tmp_path / "replica.json").read_text())
+    assert doc["matrix"] == doc["orders"]["order1"]["matrix"]  # order 1 stays at the top level
+    assert doc["orders"]["order2_diffraction"]["matrix"][2][2] >= 18
+    hard = doc["orders"]["order2_diffraction"]["range_error_m"]["nlos_hard"]
+    assert hard["n_simulated"] > doc["orders"]["order1"]["range_error_m"]["nlos_hard"]["n_simulated"]
+    assert main(["channel", "replica", str(KOLA), "--out", str(tmp_path), "--split", "holdout"]) == 2
+
+
+@need_kola
+@pytest.mark.slow
+def test_fit_path_offset_learns_the_residual_over_the_traced_path(tmp_path):
+    from forktrack.channel import get_profile
+    from forktrack.channel.fit import FitConfig
+    from forktrack.commands.channel import fit_to_file
+
+    cfg = FitConfig(seed=0, trials=1, folds=2, nlos_hard_offset="path")
+    fit_to_file([KOLA], tmp_path / "p.yaml", cfg)
+    prof = get_profile(str(tmp_path / "p.yaml"))
+    geo = prof.extras["nlos_hard_geometry"]
+    assert geo["tracer"] == {"max_bounces": 2, "diffraction": True}
+    assert "diffraction" in geo["kinds"]
+    assert any("residual r − L" in n for n in prof.notes)
+    assert np.any(prof.offset_m[2] != 0.0)  # the residual, not the paper's zero
