@@ -74,6 +74,22 @@ def test_corridor_corner_diffraction_by_hand():
     assert float(tr.loss_db[0, 0]) == pytest.approx(j_db(nu), rel=1e-9)
 
 
+def test_path_rule_strongest_bounce_or_first_edge():
+    # a wall with face y = −3 under the corner: its bounce T → (8/7, −3) → A is 7.616 m long with a
+    # 7.6 dB Fresnel loss; the corner's diffraction is 4.472 m long with ≈ 24 dB of edge loss
+    scene = build_scene([(-5.0, -3.1, 6.0, -3.1, 0.2, 3.0)], [BLOCK])
+    tag, anchor = [2.0, -1.0, 1.0], [-1.0, 2.0, 1.0]
+    tr, cls, kind, path = trace_one(scene, tag, anchor, diffraction=True)
+    assert kind == PathKind.REFLECTION and path == pytest.approx(math.sqrt(9.0 + 49.0), rel=1e-12)
+    np.testing.assert_allclose(tr.bounce_xy[0, 0], [2.0 - 3.0 * 2 / 7, -3.0], atol=1e-12)
+    cos_t = 2.0 / math.hypot(3.0 * 2 / 7, 2.0)
+    assert float(tr.loss_db[0, 0]) == pytest.approx(fresnel_te_db(cos_t), rel=1e-9)
+    _, cls, kind, path = trace_one(scene, tag, anchor, diffraction=True, path_rule="first")
+    assert cls == HARD and kind == PathKind.DIFFRACTION and path == pytest.approx(2 * math.sqrt(5.0))
+    with pytest.raises(ValueError):
+        trace_one(scene, tag, anchor, path_rule="loudest")
+
+
 def test_diffraction_needs_the_edge_to_reach_the_path_height():
     low = (2.0, 2.0, 4.0, 4.0, 0.0, 0.9)  # block lower than both ends: the direct path clears it
     _, cls, kind, _ = trace_one(build_scene([], [low]), [2.0, -1.0, 1.0], [-1.0, 2.0, 1.0], diffraction=True)
@@ -204,7 +220,8 @@ def test_scene_keys_reach_the_tracer(write_scenario, scenario_dict):
     scenario_dict["scene"] = {"max_bounces": 2, "diffraction": True, "frequency_ghz": 3.9936}
     path = write_scenario(scenario_dict)
     kw = load_scenario(path, check_route=False).scenario.scene.trace_kwargs()
-    assert kw == {"max_bounces": 2, "diffraction": True, "frequency_hz": 3.9936e9, "permittivity": 5.24}
+    assert kw == {"max_bounces": 2, "diffraction": True, "frequency_hz": 3.9936e9, "permittivity": 5.24,
+                  "path_rule": "strongest"}  # fmt: skip
     report = link_report(str(path), 5.0, 4.0)
     assert {a["class"] for a in report["anchors"]} <= {"los", "nlos_soft", "nlos_hard", "out"}
 
@@ -212,7 +229,8 @@ def test_scene_keys_reach_the_tracer(write_scenario, scenario_dict):
 @pytest.mark.parametrize(
     "scene, field",
     [({"max_bounces": 3}, "scene.max_bounces"), ({"diffraction": "maybe"}, "scene.diffraction"),
-     ({"frequency_ghz": -1}, "scene.frequency_ghz"), ({"order": 2}, "scene.order")],
+     ({"frequency_ghz": -1}, "scene.frequency_ghz"), ({"order": 2}, "scene.order"),
+     ({"path_rule": "loudest"}, "scene.path_rule")],
 )  # fmt: skip
 def test_bad_scene_keys_name_the_field(write_scenario, scenario_dict, scene, field):
     from forktrack.errors import ScenarioError

@@ -275,6 +275,9 @@ def channel_fit_cmd(
     ] = "zero",
     range_column: RangeColumn = "dist_m",
     name: Annotated[str | None, typer.Option("--name", help="Profile name (default: file stem).")] = None,
+    path_rule: Annotated[
+        str, typer.Option("--path-rule", help="With --nlos-hard-offset path: strongest | first traced path.")
+    ] = "strongest",
 ) -> None:
     """Fit per-class offset / σ / RSS curves: MLPs chosen by optuna TPE on grouped-CV likelihood."""
     from .channel.fit import FitConfig
@@ -282,7 +285,7 @@ def channel_fit_cmd(
 
     cfg = FitConfig(
         seed=seed, trials=trials, folds=folds, holdout=holdout, workers=workers,
-        base=None if base == "none" else base, nlos_hard_offset=nlos_hard_offset,
+        base=None if base == "none" else base, nlos_hard_offset=nlos_hard_offset, path_rule=path_rule,
     )  # fmt: skip
     report = fit_with_progress(data, out, cfg, name=name, range_column=range_column)
     for line in fit_report_lines(report):

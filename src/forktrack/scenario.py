@@ -175,6 +175,7 @@ class SceneOptions(_Model):
     diffraction: bool = False
     frequency_ghz: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = 6.4896
     relative_permittivity: Annotated[float, Field(ge=1, le=100, allow_inf_nan=False)] = 5.24
+    path_rule: Literal["strongest", "first"] = "strongest"
 
     def trace_kwargs(self) -> dict:
         """Keyword arguments of :func:`forktrack.scene.trace_links` for these options."""
@@ -183,6 +184,7 @@ class SceneOptions(_Model):
             "diffraction": self.diffraction,
             "frequency_hz": self.frequency_ghz * 1e9,
             "permittivity": self.relative_permittivity,
+            "path_rule": self.path_rule,
         }
 
 

@@ -69,6 +69,7 @@ class FitConfig:
     max_iter: int = 100  #: L-BFGS iterations per network (more rarely helps: see docs)
     workers: int = 1  #: processes running the (class, quantity) studies
     nlos_hard_offset: str = "zero"  #: "zero" (paper), "fit" (excess over d) or "path" (over traced L)
+    path_rule: str = "strongest"  #: with "path": the tracer's rule for the traced L (strongest | first)
     base: str | None = "gtec-2020"  #: profile for classes without data (None: error)
     holdout: float = 0.25  #: fraction of each class's groups held out for `validate`
     min_power_dbm: float | None = None  #: override of the data-derived power floor [dBm]

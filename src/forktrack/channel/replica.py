@@ -150,10 +150,11 @@ def _placements(root: Path) -> tuple[dict[int, tuple[int, int]], dict[int, str]]
 
 
 def class_confusion(
-    root: str | Path, *, height_m: float = 1.0, max_bounces: int = 1, diffraction: bool = False
-) -> dict[str, Any]:
+    root: str | Path, *, height_m: float = 1.0, max_bounces: int = 1, diffraction: bool = False,
+    path_rule: str = "strongest",
+) -> dict[str, Any]:  # fmt: skip
     """Trace every measured anchor–tag pair in the replica; confusion of label vs tracer class.
-    ``max_bounces`` / ``diffraction`` choose the tracer's indirect paths (``scene`` keys); the
+    ``max_bounces`` / ``diffraction`` / ``path_rule`` choose the tracer's indirect paths (``scene`` keys); the
     carrier is the data set's DW1000 channel 2 (:data:`REPLICA_FREQUENCY_HZ`)."""
     from ..scene import PathKind, build_scene, trace_links
 
@@ -168,6 +169,7 @@ def class_confusion(
         tr = trace_links(
             scene, np.array([*plan["tags"][t], height_m]), np.array([[*plan["anchors"][a], height_m]]),
             max_bounces=max_bounces, diffraction=diffraction, frequency_hz=REPLICA_FREQUENCY_HZ,
+            path_rule=path_rule,
         )  # fmt: skip
         c_true, c_sim = int(KOLAKOWSKI_LABELS[labels[fid]]), int(tr.link_class[0, 0])
         matrix[c_true, c_sim] += 1
@@ -182,24 +184,24 @@ def class_confusion(
         "rows": list(LINK_CLASS_NAMES[:3]), "columns": list(LINK_CLASS_NAMES), "matrix": matrix.tolist(),
         "agreement": float(np.trace(matrix[:, :3]) / matrix.sum()), "links": links,
         "walls": len(plan["walls"]), "fit_residual_max_m": plan["fit_residual_max_m"],
-        "tracer": {"max_bounces": max_bounces, "diffraction": diffraction},
+        "tracer": {"max_bounces": max_bounces, "diffraction": diffraction, "path_rule": path_rule},
     }  # fmt: skip
 
 
 def replica_comparison(
-    root: str | Path, profile, *, seed: int = 0, max_bounces: int = 1, diffraction: bool = False,
-    groups: list[str] | None = None,
-) -> dict[str, Any]:  # fmt: skip
+    root: str | Path, profile, *, seed: int = 0, groups: list[str] | None = None, **trace: Any
+) -> dict[str, Any]:
     """:func:`class_confusion` plus, for every placement with rangings (only those in ``groups``,
     ``"kolakowski:<file_id>"``, when given), as many simulated ranges (tracer class and path,
     ``profile``) as were measured; range errors r − d [m] (d the direct distance) compared per
-    data-set label (KS, W₁; links the tracer puts OUT have no simulated ranges). Returns the
-    JSON-ready summary and the per-label error samples."""
+    data-set label (KS, W₁; links the tracer puts OUT have no simulated ranges). ``trace``: the
+    tracer settings of :func:`class_confusion`. Returns the JSON-ready summary and the per-label
+    error samples."""
     from ..sensors.uwb import simulate_ranges
     from .datasets import read_kolakowski
     from .validate import compare
 
-    conf = class_confusion(root, max_bounces=max_bounces, diffraction=diffraction)
+    conf = class_confusion(root, **trace)
     table = read_kolakowski(root)
     rng = np.random.default_rng(seed)
     meas: dict[str, list] = {k: [] for k in LINK_CLASS_NAMES[:3]}

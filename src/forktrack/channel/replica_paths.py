@@ -50,10 +50,13 @@ def traced_hard_paths(root: str | Path, trace: dict | None = None) -> dict[str, 
     return {f"{KOLAKOWSKI_PREFIX}{k['file_id']}": k for k in conf["links"]}
 
 
-def with_traced_paths(table: MeasurementTable, root: str | Path) -> tuple[MeasurementTable, dict]:
+def with_traced_paths(
+    table: MeasurementTable, root: str | Path, trace: dict | None = None
+) -> tuple[MeasurementTable, dict]:
     """The table with every NLOS-hard Kolakowski row's distance replaced by its traced path L
-    (order 2 + diffraction) when the tracer calls that placement NLOS-hard; and the traced links."""
-    links = traced_hard_paths(root)
+    (``trace``, default :data:`EXTENDED`) when the tracer calls that placement NLOS-hard; and the
+    traced links."""
+    links = traced_hard_paths(root, trace)
     dist = table.true_dist_m.copy()
     for g in np.unique(table.group[table.link_class == _HARD]):
         link = links.get(str(g))
@@ -106,7 +109,8 @@ def held_out_groups(profile) -> list[str] | None:
 
 def side_by_side(root: str | Path, profile, extended_profile, *, seed: int, split: str) -> dict[str, Any]:
     """The replica for the paper's order 1 (``profile``) and for order 2 + diffraction
-    (``extended_profile``), on the same placements: those ``extended_profile`` held out of its fit
+    (``extended_profile``, traced with the settings it was fitted with, default :data:`EXTENDED`), on
+    the same placements: those ``extended_profile`` held out of its fit
     (``split="holdout"``, or ``"auto"`` when it lists some), or all (``"all"``)."""
     if split not in ("auto", "holdout", "all"):
         raise DataError(f"must be auto, holdout or all, got {split!r}", field="--split")
@@ -115,5 +119,8 @@ def side_by_side(root: str | Path, profile, extended_profile, *, seed: int, spli
         raise DataError("the profile lists no held-out Kolakowski set-ups (fit with --holdout > 0)",
                         field="--profile-extended")  # fmt: skip
     o1 = replica_comparison(root, profile, seed=seed, groups=groups, **ORDER1)
-    o2 = replica_comparison(root, extended_profile, seed=seed, groups=groups, **EXTENDED)
+    geometry = (extended_profile.extras or {}).get("nlos_hard_geometry", {})
+    o2 = replica_comparison(
+        root, extended_profile, seed=seed, groups=groups, **geometry.get("tracer", EXTENDED)
+    )
     return {"order1": o1, "order2_diffraction": o2, "split": "all" if groups is None else "holdout"}

@@ -38,7 +38,7 @@ def fit_to_file(data: Sequence[str | Path], out: Path, cfg, *, name: str | None 
     held = np.isin(table.group, held_groups)
     geometry = None
     if cfg.nlos_hard_offset == "path":
-        table, geometry = _traced_nlos_hard(table, data, held)
+        table, geometry = _traced_nlos_hard(table, data, held, cfg.path_rule)
     profile = fitmod.fit_profile(
         table.select(~held), cfg, name=name or out.stem, held=table.select(held), held_groups=held_groups,
         progress=progress, nlos_hard_geometry=geometry,
@@ -58,14 +58,18 @@ def fit_to_file(data: Sequence[str | Path], out: Path, cfg, *, name: str | None 
     return report
 
 
-def _traced_nlos_hard(table, data, held: np.ndarray):
+def _traced_nlos_hard(table, data, held: np.ndarray, path_rule: str):
     """NLOS-hard distances → traced path lengths of the Kolakowski replica (order 2 + diffraction),
     and the geometry summary (per path kind, on the training rows) stored in the profile."""
     from ..channel.replica_paths import EXTENDED, kolakowski_root, path_kind_summary, with_traced_paths
+    from ..scene.tracer import PATH_RULES
 
-    traced, links = with_traced_paths(table, kolakowski_root(list(data)))
+    if path_rule not in PATH_RULES:
+        raise DataError(f"must be one of {', '.join(PATH_RULES)}, got {path_rule!r}", field="--path-rule")
+    trace = {**EXTENDED, "path_rule": path_rule}
+    traced, links = with_traced_paths(table, kolakowski_root(list(data)), trace)
     summary = path_kind_summary(traced.select(~held), links)
-    return traced, {"scene": "kolakowski-2018-apartment replica", "tracer": dict(EXTENDED), **summary}
+    return traced, {"scene": "kolakowski-2018-apartment replica", "tracer": trace, **summary}
 
 
 def fit_with_progress(data, out: Path, cfg, **kw) -> dict[str, Any]:

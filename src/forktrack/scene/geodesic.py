@@ -183,7 +183,7 @@ def best_geodesic(pr, fc, dist, nxt, tag, anc, opts, best_m, out, ft, fa, vis_t,
     if length > opts.max_range_m or 20.0 * math.log10(length) >= best_m:
         return best_m
     loss, n = _path_loss(fc, nxt, bi, bj, tx, ty, ax, ay, opts.wavelength_m, pts)
-    metric = 20.0 * math.log10(length) + loss
+    metric = 20.0 * math.log10(length) + opts.loss_weight * loss
     if metric >= best_m:
         return best_m
     out[0], out[1], out[2] = metric, length, loss

@@ -40,7 +40,9 @@ and λ the carrier wavelength. A knife edge is the sharpest wedge, so J is an up
 loss of a right-angled wall corner (documented in docs/channel-paths.md).
 
 Ranking: a path's strength metric is the free-space loss plus the interaction loss,
-m = 20 log₁₀(L / 1 m) + loss_db; the smallest m wins (the strongest path).
+m = 20 log₁₀(L / 1 m) + w · loss_db; the smallest m wins: the strongest path (w = 1, the default)
+or, with w = 0 (``path_rule="first"``), the shortest surviving path — the first to arrive, which
+is what a leading-edge (first-path) ranging receiver times.
 """
 
 from __future__ import annotations
@@ -165,7 +167,7 @@ def best_double_reflection(pr, fc, fprism, tag, anc, opts, best_m, out, front_t,
             k = h_tot / length
             loss = reflection_loss_db(d_t / h1 * k, opts.permittivity)
             loss += reflection_loss_db(d_q / h2 * k, opts.permittivity)
-            metric = 20.0 * math.log10(length) + loss
+            metric = 20.0 * math.log10(length) + opts.loss_weight * loss
             if metric >= best_m:
                 continue
             if not (clear_leg(pr, tx, ty, tz, q1x, q1y, z1, False, True)
@@ -180,7 +182,7 @@ def best_double_reflection(pr, fc, fprism, tag, anc, opts, best_m, out, front_t,
 
 
 @njit(cache=True, inline="always")
-def _edge_candidate(pr, k, e1x, e1y, e2x, e2y, tag, anc, wavelength, bound_sq, cand, n):
+def _edge_candidate(pr, k, e1x, e1y, e2x, e2y, tag, anc, wavelength, loss_weight, bound_sq, cand, n):
     """Path T → E₁ (→ E₂) → A around prism k (E₂ = E₁ for a single edge), module docstring;
     fills ``cand[n]`` = (metric, length, loss, e1x, e1y, e2x, e2y, z1, z2) and returns the metric
     (inf when the geometry gives no path or L² ≥ ``bound_sq``)."""
@@ -209,7 +211,7 @@ def _edge_candidate(pr, k, e1x, e1y, e2x, e2y, tag, anc, wavelength, bound_sq, c
     bend = _bend(tx, ty, e1x, e1y, ax, ay) if single else (
         _bend(tx, ty, e1x, e1y, e2x, e2y) + _bend(e1x, e1y, e2x, e2y, ax, ay))  # fmt: skip
     loss = edge_loss_db(bend, h1 + 0.5 * hm, h3 + 0.5 * hm, wavelength)
-    metric = 20.0 * math.log10(length) + loss
+    metric = 20.0 * math.log10(length) + loss_weight * loss
     cand[n, 0], cand[n, 1], cand[n, 2] = metric, length, loss
     cand[n, 3], cand[n, 4], cand[n, 5], cand[n, 6], cand[n, 7], cand[n, 8] = e1x, e1y, e2x, e2y, z1, z2
     return metric
@@ -238,19 +240,19 @@ def best_diffraction(pr, fc, tag, anc, opts, best_m, out, cand, ft, fa):
     n = 0
     bound = opts.max_range_m if best_m > 20.0 * math.log10(opts.max_range_m) else 10.0 ** (best_m / 20.0)
     b2 = bound * bound * (1.0 + 1e-12)
-    lam = opts.wavelength_m
+    lam, w = opts.wavelength_m, opts.loss_weight
     for k in range(pr.shape[0]):
         for j in range(4):
             f, fp, fn = 4 * k + j, 4 * k + (j + 3) % 4, 4 * k + (j + 1) % 4
             p0x, p0y, p1x, p1y = fc[f, 0], fc[f, 1], fc[f, 2], fc[f, 3]
             t0, t1 = _sees(ft, fp, f), _sees(ft, f, fn)
             a0, a1 = _sees(fa, fp, f), _sees(fa, f, fn)
-            if t0 and a0 and _edge_candidate(pr, k, p0x, p0y, p0x, p0y, tag, anc, lam, b2, cand, n) < best_m:
-                n += 1
-            if t0 and a1 and _edge_candidate(pr, k, p0x, p0y, p1x, p1y, tag, anc, lam, b2, cand, n) < best_m:
-                n += 1
-            if t1 and a0 and _edge_candidate(pr, k, p1x, p1y, p0x, p0y, tag, anc, lam, b2, cand, n) < best_m:
-                n += 1
+            if t0 and a0:
+                n += _edge_candidate(pr, k, p0x, p0y, p0x, p0y, tag, anc, lam, w, b2, cand, n) < best_m
+            if t0 and a1:
+                n += _edge_candidate(pr, k, p0x, p0y, p1x, p1y, tag, anc, lam, w, b2, cand, n) < best_m
+            if t1 and a0:
+                n += _edge_candidate(pr, k, p1x, p1y, p0x, p0y, tag, anc, lam, w, b2, cand, n) < best_m
     tx, ty, tz = tag[0], tag[1], tag[2]
     ax, ay, az = anc[0], anc[1], anc[2]
     while n > 0:

@@ -28,7 +28,8 @@ when the direct path is neither LOS nor NLOS-soft, the candidates are the single
 the second-order reflections (``max_bounces=2``) and the diffraction paths around vertical prism
 edges (``diffraction=True``), each with its interaction loss [dB] (Fresnel reflection loss per
 bounce, knife-edge loss per edge). The *strongest* clear candidate — smallest
-20 log₁₀(L / 1 m) + loss — wins → NLOS-hard with its length L. With ``max_bounces=1`` and no
+20 log₁₀(L / 1 m) + loss — wins → NLOS-hard with its length L (``path_rule="first"``: the
+shortest clear candidate, the first to arrive). With ``max_bounces=1`` and no
 diffraction the rule above (shortest clear single bounce) is kept unchanged; its loss is
 reported but does not rank.
 
@@ -62,6 +63,8 @@ from forktrack.streams import LinkClass
 DEFAULT_FREQUENCY_HZ = 6.4896e9
 #: relative permittivity of concrete, ITU-R P.2040-1 Table 3 (1–100 GHz)
 CONCRETE_PERMITTIVITY = 5.24
+#: which path of the extended search decides: the strongest, or the first to arrive (shortest)
+PATH_RULES = ("strongest", "first")
 
 _LOS = np.int8(LinkClass.LOS)
 _SOFT = np.int8(LinkClass.NLOS_SOFT)
@@ -91,6 +94,7 @@ class TraceOptions(NamedTuple):
     diffraction: bool
     wavelength_m: float
     permittivity: float
+    loss_weight: float  #: 1: the strongest path wins; 0: the shortest (first-arriving) one
 
 
 class Scratch(NamedTuple):
@@ -218,7 +222,7 @@ def _strongest(pr, fc, fprism, graph, tag, anc, opts, cl, cq, best, scratch):
         if not cl[f] < np.inf:
             continue
         loss = _single_loss(fc, f, tx, ty, tz, ax, ay, az, cl[f], cq, opts)
-        metric = 20.0 * math.log10(cl[f]) + loss
+        metric = 20.0 * math.log10(cl[f]) + opts.loss_weight * loss
         if metric < best_m and _legs_clear(pr, tx, ty, tz, cq[f, 0], cq[f, 1], cq[f, 2], ax, ay, az):
             best_m, kind = metric, _K_R1
             best[0], best[1], best[2], best[3], best[4] = metric, cl[f], loss, cq[f, 0], cq[f, 1]
@@ -315,7 +319,7 @@ def _as_points(a: np.ndarray, name: str, allow_single: bool) -> np.ndarray:
     return np.ascontiguousarray(arr)
 
 
-def _options(soft, max_range, max_bounces, diffraction, frequency_hz, permittivity) -> TraceOptions:
+def _options(soft, max_range, max_bounces, diffraction, frequency_hz, permittivity, rule) -> TraceOptions:
     if not soft >= 0.0:
         raise ValueError(f"soft_max_thickness_m must be >= 0, got {soft}")
     if not max_range > 0.0:
@@ -326,8 +330,11 @@ def _options(soft, max_range, max_bounces, diffraction, frequency_hz, permittivi
         raise ValueError(f"frequency_hz must be finite and > 0, got {frequency_hz}")
     if not (math.isfinite(permittivity) and permittivity >= 1.0):
         raise ValueError(f"permittivity must be finite and >= 1, got {permittivity}")
+    if rule not in PATH_RULES:
+        raise ValueError(f"path_rule must be one of {PATH_RULES}, got {rule!r}")
+    weight = 1.0 if rule == "strongest" else 0.0
     return TraceOptions(float(soft), float(max_range), int(max_bounces), bool(diffraction),
-                        wavelength_m(frequency_hz), float(permittivity))  # fmt: skip
+                        wavelength_m(frequency_hz), float(permittivity), weight)  # fmt: skip
 
 
 def trace_links(
@@ -341,6 +348,7 @@ def trace_links(
     diffraction: bool = False,
     frequency_hz: float = DEFAULT_FREQUENCY_HZ,
     permittivity: float = CONCRETE_PERMITTIVITY,
+    path_rule: str = "strongest",
 ) -> LinkTrace:
     """Classify every (tag position, anchor) link and compute its path length.
 
@@ -349,12 +357,13 @@ def trace_links(
     largest single-obstacle traversal still classed NLOS-soft, ``max_range_m`` [m] the longest
     path that is not OUT. ``max_bounces`` (1 or 2) and ``diffraction`` choose the indirect paths
     searched; ``frequency_hz`` (carrier, for the knife-edge loss) and ``permittivity`` (ε_r of
-    every face, for the Fresnel loss) set the interaction losses. Rules and equations: module
-    docstring.
+    every face, for the Fresnel loss) set the interaction losses; ``path_rule`` ("strongest" or
+    "first") says which path of the extended search wins. Rules and equations: module docstring.
     """
     tags = _as_points(tag_xyz, "tag_xyz", allow_single=True)
     anchors = _as_points(anchors_xyz, "anchors_xyz", allow_single=False)
-    opts = _options(soft_max_thickness_m, max_range_m, max_bounces, diffraction, frequency_hz, permittivity)
+    opts = _options(soft_max_thickness_m, max_range_m, max_bounces, diffraction, frequency_hz, permittivity,
+                    path_rule)  # fmt: skip
     n, m = tags.shape[0], anchors.shape[0]
     cls = np.empty((n, m), dtype=np.int8)
     kind = np.empty((n, m), dtype=np.int8)
