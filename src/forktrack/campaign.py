@@ -316,10 +316,13 @@ def run_campaign(
     bias_correction: bool = True,
     keep_runs: int = 1,
     progress: Callable[[int, int], None] | None = None,
+    dask: str | None = None,
 ) -> CampaignResult:
     """Run the campaign; ``progress(done, total)`` is called after each finished replay.
 
-    ``workers`` > 1 uses a process pool; results do not depend on it. ``keep_runs`` replays per
+    ``workers`` > 1 uses a process pool; ``dask`` (a scheduler address or ``local``) runs the
+    replays as Dask tasks instead (:mod:`forktrack.dask_exec`); results depend on neither.
+    ``keep_runs`` replays per
     scenario keep their trajectories (for the trajectory figures)."""
     if runs < 1:
         raise ForktrackError(f"must be >= 1, got {runs}", field="--runs")
@@ -336,7 +339,13 @@ def run_campaign(
         for r in range(runs)
     ]
     results = {name: ScenarioResult(name, ls) for name, (_, ls) in loaded.items()}
-    for res in _execute(tasks, workers, progress):
+    if dask is not None:
+        from .dask_exec import map_on_dask
+
+        executed = map_on_dask(run_one, tasks, dask, progress)
+    else:
+        executed = _execute(tasks, workers, progress)
+    for res in executed:
         results[res.scenario].runs.append(res)
     for sr in results.values():
         sr.runs.sort(key=lambda r: r.run)

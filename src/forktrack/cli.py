@@ -213,13 +213,17 @@ def campaign_cmd(
     no_bias_correction: Annotated[
         bool, typer.Option("--no-bias-correction", help="Feed raw ranges (no profile range-bias correction).")
     ] = False,
+    dask: Annotated[
+        str | None,
+        typer.Option("--dask", help="Run replays on Dask: a scheduler address, or 'local' / 'local:N'."),
+    ] = None,
 ) -> None:
     """Replay routes N times, run every configuration on the same streams, write summary and report."""
     from .commands.campaign import campaign_to_dir, summary_table
 
     _, summary, wall = campaign_to_dir(
         scenarios, out, runs=runs, configs=_configs(configs), seed=seed, workers=workers,
-        bias_correction=not no_bias_correction,
+        bias_correction=not no_bias_correction, dask=dask,
     )  # fmt: skip
     typer.echo(summary_table(summary))
     typer.echo(f"wrote {out}/summary.json, runs.csv, report.md and figures in {wall:.1f} s")
@@ -430,6 +434,101 @@ def nlos_transfer_cmd(
                    f"confusion {r['confusion_matrix']}")  # fmt: skip
     _atomic_json(s, out)
     typer.echo(f"wrote {out}")
+
+
+# ---------------------------------------------------------------- warehouses and fleets (issue 13)
+scenario_app = typer.Typer(help="Generate scenario files.", no_args_is_help=True)
+app.add_typer(scenario_app, name="scenario")
+fleet_app = typer.Typer(help="Forklift fleets sharing the UWB channel (TDMA / ALOHA).", no_args_is_help=True)
+app.add_typer(fleet_app, name="fleet")
+
+
+@scenario_app.command("warehouse")
+def scenario_warehouse_cmd(
+    out: Annotated[Path, typer.Option("--out", help="Scenario YAML to write.")],
+    length: Annotated[float, typer.Option("--length", help="Hall length L [m], along the aisles.")] = 120.0,
+    width: Annotated[float, typer.Option("--width", help="Hall width W [m].")] = 60.0,
+    height: Annotated[float, typer.Option("--height", help="Hall height [m].")] = 14.0,
+    truck: Annotated[str, typer.Option("--truck", help="counterbalance | reach | narrow | vna.")] = "reach",
+    aisle_width: Annotated[
+        float | None, typer.Option("--aisle-width", help="Aisle width [m]; default by truck type.")
+    ] = None,
+    aisles: Annotated[int, typer.Option("--aisles", help="Aisles.")] = 10,
+    bay_width: Annotated[float, typer.Option("--bay-width", help="Bay width [m] (2.3-2.7).")] = 2.7,
+    frame_depth: Annotated[float, typer.Option("--frame-depth", help="Frame depth [m] (0.9-1.1).")] = 1.0,
+    flue: Annotated[float, typer.Option("--flue", help="Back-to-back flue [m] (0.15-0.3).")] = 0.2,
+    rack_height: Annotated[float, typer.Option("--rack-height", help="Rack height [m] (6-12).")] = 10.0,
+    levels: Annotated[int, typer.Option("--levels", help="Beam levels (documentation of the racks).")] = 6,
+    bays_per_run: Annotated[int, typer.Option("--bays-per-run", help="Bays between cross-aisles.")] = 20,
+    dock_depth: Annotated[float, typer.Option("--dock-depth", help="Dock staging zone depth [m].")] = 12.0,
+    granularity: Annotated[str, typer.Option("--granularity", help="Boxes: run | bay | pallet.")] = "bay",
+    anchors: Annotated[str, typer.Option("--anchors", help="rack_ends | grid.")] = "rack_ends",
+    anchor_grid: Annotated[str, typer.Option("--anchor-grid", help="Grid NXxNY for --anchors grid.")] = "8x4",
+    anchor_height: Annotated[float, typer.Option("--anchor-height", help="Anchor height [m].")] = 8.0,
+    trucks: Annotated[int, typer.Option("--trucks", help="Trucks with generated routes.")] = 20,
+    route_kind: Annotated[str, typer.Option("--route-kind", help="pick | dock | mixed.")] = "mixed",
+    max_range: Annotated[float, typer.Option("--max-range", help="UWB max range [m].")] = 30.0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the generated routes.")] = 13,
+    name: Annotated[str, typer.Option("--name", help="Scenario name.")] = "warehouse",
+) -> None:
+    """Write a parametric racked warehouse (racks, aisles, dock zone, anchors, fleet routes)."""
+    from .commands.warehouse import write_warehouse
+
+    try:
+        nx, ny = (int(v) for v in anchor_grid.lower().split("x"))
+    except ValueError:
+        raise ForktrackError(f"expected NXxNY, got {anchor_grid!r}", field="--anchor-grid") from None
+    spec = dict(length_m=length, width_m=width, height_m=height, truck=truck, aisle_width_m=aisle_width,
+                aisles=aisles, bay_width_m=bay_width, frame_depth_m=frame_depth, flue_m=flue,
+                rack_height_m=rack_height, levels=levels, bays_per_run=bays_per_run, dock_depth_m=dock_depth,
+                granularity=granularity)  # fmt: skip
+    info = write_warehouse(
+        out, spec, {"placement": anchors, "grid": (nx, ny), "height_m": anchor_height},
+        {"trucks": trucks, "kind": route_kind, "seed": seed}, max_range_m=max_range, name=name,
+    )  # fmt: skip
+    typer.echo(
+        f"wrote {out}: {info['aisles']} aisles of {info['aisle_width_m']:g} m, {info['racks']} rack boxes, "
+        f"{info['faces']} faces, {info['anchors']} anchors, {info['trucks']} trucks"
+    )
+
+
+def _int_list(text: str, option: str) -> list[int]:
+    try:
+        return [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ForktrackError(f"expected comma-separated integers, got {text!r}", field=option) from None
+
+
+@fleet_app.command("campaign")
+def fleet_campaign_cmd(
+    scenario: ScenarioArg,
+    out: Annotated[Path, typer.Option("--out", help="Output directory (created).")],
+    runs: Annotated[int, typer.Option("--runs", min=1, help="Replays of the whole fleet.")] = 10,
+    trucks: Annotated[
+        str | None, typer.Option("--trucks", help="Fleet sizes N, e.g. 1,5,10,20 (default: all trucks).")
+    ] = None,
+    modes: Annotated[
+        str | None, typer.Option("--modes", help="Schemes: none,tdma,aloha (default: the scenario's).")
+    ] = None,
+    config: Annotated[str, typer.Option("--config", help="Locator configuration per truck.")] = "uwb",
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Root seed.")] = 2019,
+    workers: Annotated[int, typer.Option("--workers", min=1, help="Worker processes.")] = 2,
+    dask: Annotated[
+        str | None, typer.Option("--dask", help="Run replays on Dask: a scheduler address or 'local'.")
+    ] = None,
+) -> None:
+    """Fleet campaign: per-truck and fleet MAE, real update rate and loss rate against N; with
+    several sizes and schemes, the capacity figure (capacity.png/.svg) beside the analytic curves."""
+    from .commands.fleet import fleet_campaign_to_dir
+
+    summary, wall = fleet_campaign_to_dir(
+        scenario, out, runs=runs, counts=_int_list(trucks, "--trucks") if trucks else None,
+        modes=_configs(modes) if modes else None, config=config, seed=seed, workers=workers, dask=dask,
+    )  # fmt: skip
+    from .commands.fleet import capacity_table
+
+    typer.echo(capacity_table(summary))
+    typer.echo(f"wrote {out}/summary.json, capacity.csv, capacity.md and figures in {wall:.1f} s")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -213,6 +213,119 @@ class SurveyPoint(_Model):
     expected: dict[int, LinkLabel] = {}
 
 
+# ------------------------------------------------------------------ fleet, channel access (issue 13)
+class FleetTruck(_Model):
+    """One forklift of a fleet: its tag id, start pose, route and start offset [s] on the fleet
+    clock (its tag is on from the offset to the end of its route)."""
+
+    name: str = ""
+    tag_id: Annotated[int, Field(ge=0, le=32767)]
+    start: Pose2
+    route: Route
+    start_offset_s: NonNegative = 0.0
+
+
+class Fleet(_Model):
+    trucks: list[FleetTruck] = Field(min_length=1)
+
+    @field_validator("trucks")
+    @classmethod
+    def _unique_tags(cls, trucks: list[FleetTruck]) -> list[FleetTruck]:
+        seen: set[int] = set()
+        for t in trucks:
+            if t.tag_id in seen:
+                raise ValueError(f"duplicate tag_id {t.tag_id}")
+            seen.add(t.tag_id)
+        return trucks
+
+
+class Phy(_Model):
+    """DW1000 PHY settings that set a frame's air time (forktrack.fleet.channel_access)."""
+
+    data_rate_kbps: Literal[110, 850, 6800] = 6800
+    prf_mhz: Literal[16, 64] = 64
+    preamble_symbols: Literal[64, 128, 256, 512, 1024, 1536, 2048, 4096] = 128
+    payload_bytes: Annotated[int, Field(ge=1, le=1023)] = 12
+
+
+class Tdma(_Model):
+    """PANS-like TDMA: 100 ms superframe of 15 slots (15 tags at 10 Hz)."""
+
+    superframe_ms: Positive = 100.0
+    slots: Annotated[int, Field(ge=1)] = 15
+    slot_ms: Positive = 5.0
+    rate_per_tag_hz: Positive = 10.0
+    anchors_per_slot: Annotated[int, Field(ge=1)] = 4
+    overflow: Literal["slow", "starve"] = "slow"
+
+
+class Aloha(_Model):
+    """Unsynchronised transmissions (pure ALOHA), e.g. TDoA blinks; optional capture [dB]."""
+
+    rate_per_tag_hz: Positive = 10.0
+    frames_per_update: Annotated[int, Field(ge=1)] = 1
+    capture_db: NonNegative | None = None
+
+
+class ChannelAccess(_Model):
+    mode: Literal["none", "tdma", "aloha"] = "none"
+    phy: Phy = Phy()
+    tdma: Tdma = Tdma()
+    aloha: Aloha = Aloha()
+
+    def frame_airtime_s(self) -> float:
+        from .fleet.channel_access import frame_airtime_s
+
+        p = self.phy
+        return frame_airtime_s(p.data_rate_kbps, p.prf_mhz, p.preamble_symbols, p.payload_bytes)
+
+    def check(self, step_hz: float) -> None:
+        """Cross-field rules of the active ``mode`` (raise _FieldError): slots fit the superframe, a
+        slot holds the ranging exchange ((anchors + 2) frames), rates fit the superframe and the
+        step grid. :func:`check_channel_access` applies them to another mode of the same file."""
+        from .fleet.channel_access import superframes_per_update
+
+        if self.mode == "aloha":
+            _divides(step_hz, self.aloha.rate_per_tag_hz, "channel_access.aloha.rate_per_tag_hz")
+        if self.mode != "tdma":
+            return
+        t, pre = self.tdma, "channel_access.tdma"
+        if t.slots * t.slot_ms > t.superframe_ms + 1e-9:
+            raise _FieldError(
+                f"{pre}.slots",
+                f"{t.slots} slots of {t.slot_ms:g} ms need {t.slots * t.slot_ms:g} ms; the superframe "
+                f"holds {t.superframe_ms:g} ms",
+            )
+        exchange_ms = (t.anchors_per_slot + 2) * self.frame_airtime_s() * 1e3
+        if t.slot_ms < exchange_ms:
+            raise _FieldError(
+                f"{pre}.slot_ms",
+                f"{t.slot_ms:g} ms is shorter than a ranging exchange with {t.anchors_per_slot} anchors "
+                f"({exchange_ms:.3f} ms of air time)",
+            )
+        try:
+            superframes_per_update(t.rate_per_tag_hz, t.superframe_ms / 1e3)
+        except ValueError as exc:
+            raise _FieldError(f"{pre}.rate_per_tag_hz", str(exc)) from None
+        _divides(step_hz, 1e3 / t.superframe_ms, f"{pre}.superframe_ms")
+
+
+def _divides(step_hz: float, hz: float, field: str) -> None:
+    ratio = step_hz / hz
+    if hz > step_hz or abs(ratio - round(ratio)) > 1e-9:
+        raise _FieldError(field, f"rate {hz:g} Hz must divide the simulation step rate {step_hz} Hz")
+
+
+def check_channel_access(loaded: LoadedScenario, mode: str) -> ChannelAccess:
+    """The scenario's channel access switched to ``mode``, checked (ScenarioError naming the field)."""
+    ca = loaded.scenario.channel_access.model_copy(update={"mode": mode})
+    try:
+        ca.check(loaded.scenario.simulation.step_hz)
+    except _FieldError as exc:
+        raise ScenarioError(exc.reason, file=loaded.path, field=exc.field) from None
+    return ca
+
+
 class Scenario(_Model):
     name: str = Field(min_length=1)
     description: str = ""
@@ -224,6 +337,8 @@ class Scenario(_Model):
     campaign: Campaign = Campaign()
     simulation: Simulation = Simulation()
     survey: list[SurveyPoint] = []
+    fleet: Fleet | None = None
+    channel_access: ChannelAccess = ChannelAccess()
 
     @field_validator("anchors")
     @classmethod
@@ -261,6 +376,7 @@ class Scenario(_Model):
         unknown = {aid for p in self.survey for aid in p.expected} - {a.id for a in self.anchors}
         if unknown:
             raise _FieldError("survey", f"unknown anchor id(s) {sorted(unknown)}")
+        self.channel_access.check(step)
         return self
 
     def anchor_ids(self) -> list[int]:
@@ -388,6 +504,10 @@ def load_scenario(name_or_path: str | Path, *, check_route: bool = True) -> Load
         from .simulation import check_route_inside
 
         check_route_inside(loaded)
+        if scn.fleet is not None:
+            from .fleet.trucks import check_fleet_routes
+
+            check_fleet_routes(loaded)
     return loaded
 
 

@@ -53,6 +53,7 @@ def campaign_to_dir(
     workers: int,
     bias_correction: bool = True,
     figures: bool = True,
+    dask: str | None = None,
 ) -> tuple[CampaignResult, dict, float]:
     """Run a campaign and write its outputs; returns (result, summary, wall seconds)."""
     t0 = time.perf_counter()
@@ -65,6 +66,7 @@ def campaign_to_dir(
             workers=workers,
             bias_correction=bias_correction,
             progress=progress,
+            dask=dask,
         )
     write_campaign_outputs(result, out, figures=figures)
     return result, summary_dict(result), time.perf_counter() - t0

@@ -1,0 +1,1 @@
+"""Generated buildings: parametric racked warehouses (docs/warehouse.md)."""
