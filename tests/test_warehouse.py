@@ -46,6 +46,9 @@ def test_generated_file_loads_and_links_work(tmp_path, capsys):
     scn = loaded.scenario
     assert len(scn.fleet.trucks) == 3 and scn.channel_access.mode == "tdma"
     assert all(a.z == 8.0 for a in scn.anchors)
+    # one run of 14 bays (8.15 .. 45.95 m): 2 ends x 4 aisles, plus 4 on the dock wall
+    assert len(scn.anchors) == 2 * 4 + 4
+    assert sum(a.x == pytest.approx(0.45) for a in scn.anchors) == 4
     rack = scn.building.obstacles[0]
     # a tag in the first aisle sees the anchors of its own aisle ends
     lay_y = rack.center[1] + rack.size[1] / 2 + 1.5

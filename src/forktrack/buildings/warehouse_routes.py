@@ -6,7 +6,9 @@
   floor; the ny rows hang above ny aisle centre lines chosen evenly among the aisles (an anchor is
   never inside a rack box).
 - ``rack_ends``: at both ends of every rack run of every aisle, on the rack-end upright at the
-  aisle's edge, alternating sides: 2 · n_aisles · n_runs anchors.
+  aisle's edge, alternating sides: 2 · n_aisles · n_runs anchors, plus ``dock`` anchors on the
+  dock wall (the run-start anchors all stand on one line x = const, a degenerate geometry for a
+  tag in the dock zone).
 
 **Routes** run on the drivable network: aisle centre lines y = y_k (x within the racked block) and
 transverse corridors x = x_c (dock staging zone, cross-aisles, rear end aisle). A trip from
@@ -43,6 +45,13 @@ def rack_end_anchors(layout: Layout, z_m: float) -> list[tuple[float, float, flo
     half = layout.spec.aisle_m / 2 - 0.1
     return [(x, y + (half if (i + k) % 2 else -half), z_m)
             for k, y in enumerate(layout.aisle_y) for i, x in enumerate(ends)]  # fmt: skip
+
+
+def dock_wall_anchors(layout: Layout, n: int, z_m: float) -> list[tuple[float, float, float]]:
+    """``n`` anchors on the dock wall (0.3 m in front of it), evenly spread across the width: they
+    give the dock zone a second line of anchors (the run-start anchors alone are collinear)."""
+    xmin, ymin, _, ymax = layout.floor
+    return [(xmin + 0.3, ymin + (i + 0.5) * (ymax - ymin) / n, z_m) for i in range(n)]
 
 
 def _bay_x(layout: Layout, rng: np.random.Generator) -> float:

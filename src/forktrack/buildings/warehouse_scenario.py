@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from .warehouse import Layout, WarehouseSpec, generate_layout
-from .warehouse_routes import grid_anchors, rack_end_anchors, route_commands
+from .warehouse_routes import dock_wall_anchors, grid_anchors, rack_end_anchors, route_commands
 
 
 class WarehouseAnchors(BaseModel):
@@ -27,6 +27,7 @@ class WarehouseAnchors(BaseModel):
     placement: Literal["rack_ends", "grid"] = "rack_ends"
     grid: tuple[Annotated[int, Field(ge=1)], Annotated[int, Field(ge=1)]] = (8, 4)
     height_m: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 8.0
+    dock: Annotated[int, Field(ge=0)] = 4
 
 
 class WarehouseFleet(BaseModel):
@@ -78,6 +79,7 @@ def warehouse_scenario(
         xyz = grid_anchors(layout, anchors.grid[0], anchors.grid[1], anchors.height_m)
     else:
         xyz = rack_end_anchors(layout, anchors.height_m)
+        xyz += dock_wall_anchors(layout, anchors.dock, anchors.height_m)
     trucks = [_truck(layout, fleet, i) for i in range(fleet.trucks)]
     t = spec.wall_thickness_m
     data = {
