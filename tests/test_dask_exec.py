@@ -25,3 +25,16 @@ def test_bad_dask_address_is_one_line(tmp_path, capsys):
     rc = main(["campaign", "scenario-b", "--out", str(tmp_path / "o"), "--runs", "1", "--dask", "local:x"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "--dask" in err[0]
+
+
+@pytest.mark.slow
+def test_fleet_campaign_on_dask_matches_the_process_pool(tmp_path):
+    from tests.test_fleet import fleet_scenario_file
+
+    from forktrack.fleet.campaign import run_fleet_campaign
+
+    path, _ = fleet_scenario_file(tmp_path, n=3, mode="aloha")
+    kw = dict(runs=2, seed=9, counts=(1, 3), modes=("tdma", "aloha"))
+    pool = run_fleet_campaign(str(path), workers=2, **kw)
+    dask = run_fleet_campaign(str(path), dask="local:2", **kw)
+    assert json.dumps(pool, indent=2) == json.dumps(dask, indent=2)

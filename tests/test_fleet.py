@@ -12,7 +12,7 @@ from forktrack.scenario import load_scenario, scenario_path
 ROUTE = ["stop 1", "moveto 13 7 1.0", "moveto 13 13 1.0", "stop 1"]
 
 
-def _fleet_scenario(tmp_path, n=4, **channel):
+def fleet_scenario_file(tmp_path, n=4, **channel):
     data = yaml.safe_load(scenario_path("scenario-b").read_text())
     data["name"] = "fleet-b"
     data["building"]["obstacles"] = [
@@ -39,7 +39,7 @@ def _fails(tmp_path, data, capsys) -> str:
 
 
 def test_more_slots_than_the_superframe_holds(tmp_path, capsys):
-    _, data = _fleet_scenario(tmp_path, tdma={"slots": 30, "slot_ms": 5.0}, mode="tdma")
+    _, data = fleet_scenario_file(tmp_path, tdma={"slots": 30, "slot_ms": 5.0}, mode="tdma")
     assert "channel_access.tdma.slots" in _fails(tmp_path, data, capsys)
     bad = copy.deepcopy(data)
     bad["channel_access"]["tdma"] = {"slot_ms": 0.5}  # 6 frames of 178 us do not fit
@@ -47,14 +47,14 @@ def test_more_slots_than_the_superframe_holds(tmp_path, capsys):
 
 
 def test_fleet_route_through_a_rack_names_the_truck(tmp_path, capsys):
-    _, data = _fleet_scenario(tmp_path)
+    _, data = fleet_scenario_file(tmp_path)
     data["fleet"]["trucks"][2]["route"]["commands"] = ["moveto 10 18 1.0"]
     msg = _fails(tmp_path, data, capsys)
     assert "fleet.trucks[2].route" in msg and "obstacles[0]" in msg
 
 
 def test_tdma_slows_every_tag_to_its_share_of_slots(tmp_path):
-    path, _ = _fleet_scenario(tmp_path, n=4, mode="tdma", tdma={"slots": 2, "slot_ms": 5.0})
+    path, _ = fleet_scenario_file(tmp_path, n=4, mode="tdma", tdma={"slots": 2, "slot_ms": 5.0})
     s = run_fleet_campaign(str(path), runs=1, seed=3, counts=(1, 2, 4))
     by_n = s["schemes"]["tdma"]
     # LOS hall: every cycle hears >= 1 anchor, so the update rate is the slot share exactly
@@ -70,7 +70,7 @@ def test_tdma_slows_every_tag_to_its_share_of_slots(tmp_path):
 
 def test_aloha_loses_ranges_as_the_load_grows(tmp_path):
     # long frames (110 kbps, 4096 symbols) make collisions frequent among 4 tags
-    path, _ = _fleet_scenario(tmp_path, n=4, mode="aloha",
+    path, _ = fleet_scenario_file(tmp_path, n=4, mode="aloha",
                               phy={"data_rate_kbps": 110, "prf_mhz": 16, "preamble_symbols": 4096,
                                    "payload_bytes": 100})  # fmt: skip
     loaded = load_scenario(path)

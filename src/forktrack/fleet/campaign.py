@@ -39,7 +39,8 @@ MODES = ("none", "tdma", "aloha")
 
 @lru_cache(maxsize=4)
 def _load(scenario: str) -> LoadedScenario:
-    return load_scenario(scenario)
+    """The scenario in a worker (routes were checked once, by :func:`run_fleet_campaign`)."""
+    return load_scenario(scenario, check_route=False)
 
 
 def fleet_task(scenario: str, run: int, seed: int, config: str, modes: tuple[str, ...],
