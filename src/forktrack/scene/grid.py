@@ -31,7 +31,8 @@ import numpy as np
 from numba import njit
 
 from forktrack.scene.building import Scene
-from forktrack.scene.tracer import EPS_BOUNCE_M, EPS_CROSS_M, LinkTrace
+from forktrack.scene.clip import EPS_BOUNCE_M, EPS_CROSS_M
+from forktrack.scene.tracer import LinkTrace
 from forktrack.streams import LinkClass
 
 LOS, SOFT, HARD, OUT = (
