@@ -33,8 +33,9 @@ def test_locate_run_dir_all_sensors(run_b, tmp_path, capsys):
     assert np.all(np.diff(t) >= 0)
     m = info["metrics"]["position"]
     assert m["mae_m"] < 0.15  # scenario B is LOS everywhere (paper: < 0.1 m)
-    assert info["metrics"]["heading_mae_rad"] < 0.05
-    assert "position error: MAE" in capsys.readouterr().out
+    assert info["metrics"]["heading"]["mae_rad"] < 0.05
+    assert info["metrics"]["rule"] == "uwb-updates"  # a simulated run: the campaign's rule
+    assert "position error (uwb-updates" in capsys.readouterr().out
 
 
 def test_bias_correction_rules(run_b, tmp_path):

@@ -8,9 +8,11 @@ Seed tree: run r of scenario s draws from ``SeedSequence(seed, spawn_key=(crc32(
 streams of a run depend only on the campaign seed, the scenario name and the run index — not on
 the number of runs, the other scenarios or the number of worker processes.
 
-Evaluation: every configuration is scored at the same instants, the UWB cycles after the locator
-has initialised (the estimate right after each UWB update), against truth interpolated there; so
-a configuration that updates more often is not scored on more (easier) samples. MAE and its 95 %
+Evaluation: :func:`forktrack.evaluation.score` with the ``uwb-updates`` rule — every configuration
+is scored at the same instants, the UWB cycles after the locator has initialised (the estimate
+right after each UWB update), against truth interpolated there; so a configuration that updates
+more often is not scored on more (easier) samples. Coverage is pooled over runs (covered truth
+stamps / truth stamps in the range log's span). MAE and its 95 %
 CI follow :func:`forktrack.metrics.summarize` (pooled MAE; Student-t interval of the per-run MAEs).
 
 Robust configurations (``<sensors>+<strategy>``, docs/nlos.md) run on the same streams. Their range
@@ -45,13 +47,24 @@ from .estimation import (
     run_locator,
 )
 from .estimation.robust import DOWNWEIGHT_LEVEL, ROBUST_STRATEGIES
-from .metrics import RunMetrics, heading_errors, position_errors, summarize
+from .evaluation import UWB_UPDATES, Coverage, Track, score
+from .metrics import RunMetrics, summarize
 from .scenario import LoadedScenario, Scenario, load_scenario
 from .simulation import SimulatedRun, simulate_run
 from .streams import LINK_CLASS_NAMES, LinkClass, RangeStream
 
 #: configurations whose state observes the heading (UWB alone cannot: paper §7)
 HEADING_SENSORS = frozenset({"imu", "flow"})
+#: the evaluation rule of simulated runs (forktrack.evaluation): the paper's UWB cycles
+SIMULATED_RULE = UWB_UPDATES
+
+
+def stream_span(stream) -> tuple[float, float]:
+    """(first, last) stamp [s] of a stream's rows (its ``t_s`` need not be sorted)."""
+    t = np.asarray(stream.t_s, dtype=float)
+    if t.shape[0] == 0:
+        raise ForktrackError("the range log has no rows", field="ranges")
+    return float(t.min()), float(t.max())
 
 
 def run_seed_sequence(seed: int, scenario_name: str, run: int) -> np.random.SeedSequence:
@@ -89,6 +102,7 @@ class ConfigRun:
     metrics: RunMetrics
     trajectory_xy: np.ndarray | None  #: (K, 2) estimates at the evaluation instants (kept runs only)
     counts: dict[str, int]
+    coverage: Coverage  #: truth stamps in the range log's span covered by the estimate
 
 
 @dataclass(frozen=True)
@@ -191,21 +205,17 @@ def evaluate_config(
     elif strategy is not None and strategy.evidence_required:
         ranges, evidence, cls_counts = _classifier_inputs(run, ranges, bias_correction, cache)
     est = run_locator(run.anchors, ranges, run.imu, run.flow, config, cfg, evidence=evidence)
-    truth = run.truth
-    at = est.sensor == int(ObsKind.RANGE)
-    t, x, y = est.t_s[at], est.x_m[at], est.y_m[at]
-    if t.shape[0] == 0:
+    if not np.any(est.sensor == int(ObsKind.RANGE)):
         raise ForktrackError(f"configuration {config!r} never initialised (no UWB cycle with >= 3 ranges)")
-    errors, mask = position_errors(t, x, y, truth.t_s, truth.x_m, truth.y_m)
-    heading = None
-    if sensors & HEADING_SENSORS:
-        heading, _ = heading_errors(t, est.yaw_rad[at], truth.t_s, truth.yaw_rad)
-    traj = np.column_stack([x[mask], y[mask]]) if keep else None
+    track = Track.from_estimate(est, with_yaw=bool(sensors & HEADING_SENSORS))
+    scored = score(track, run.truth, rule=SIMULATED_RULE, span_s=stream_span(run.ranges))
+    traj = scored.estimate_xy if keep else None
     counts = dict(est.counts)
     if strategy is not None:
         counts.update(_screening_counts(est, ranges.link_class))
         counts.update({f"screen_{k}": v for k, v in cls_counts.items()})
-    return ConfigRun(errors, heading, RunMetrics.from_errors(errors), traj, counts)
+    metrics = RunMetrics.from_errors(scored.errors_m)
+    return ConfigRun(scored.errors_m, scored.heading_errors_rad, metrics, traj, counts, scored.coverage)
 
 
 @lru_cache(maxsize=16)
@@ -244,10 +254,14 @@ class ScenarioResult:
     def config_summary(self, config: str) -> dict:
         runs = [r.configs[config] for r in self.runs]
         headings = [c.heading_errors_rad for c in runs]
-        return summarize(
+        out = summarize(
             [c.errors_m for c in runs],
             per_run_heading_errors=headings if all(h is not None for h in headings) else None,
         )
+        covered = sum(c.coverage.covered for c in runs)
+        in_span = sum(c.coverage.truth_in_span for c in runs)
+        out["coverage"] = covered / in_span if in_span else 0.0
+        return out
 
     def screening_summary(self, config: str) -> dict | None:
         """Range screening of a robust configuration against the truth link classes, pooled over

@@ -187,13 +187,10 @@ def locate_cmd(
     if summary != "nothing read":
         typer.echo(summary)
     typer.echo(f"{result['updates']} estimates ({config}) written to {out / 'estimate.csv'}")
-    m = result["metrics"]
-    if m is not None:
-        p = m["position"]
-        typer.echo(
-            f"position error: MAE {p['mae_m']:.3f} m, RMSE {p['rmse_m']:.3f} m, p95 {p['p95_m']:.3f} m, "
-            f"max {p['max_m']:.3f} m over {m['evaluated']} estimates"
-        )
+    if result["metrics"] is not None:
+        from .commands.compare import metrics_line
+
+        typer.echo(metrics_line(result["metrics"]))
 
 
 def _configs(text: str) -> list[str]:
@@ -240,6 +237,40 @@ def paper_cmd(
     )
     typer.echo(summary_table(summary))
     typer.echo(f"wrote {out}/report.md, summary.json, runs.csv and figures in {wall:.1f} s")
+
+
+# --- results as data: score trajectories, compare results (issue 10 item 4) --------------------
+@app.command("score")
+def score_cmd(
+    estimate: Annotated[Path, typer.Argument(help="Estimated trajectory CSV t_s,x_m,y_m[,yaw_rad].")],
+    truth: Annotated[Path, typer.Option("--truth", help="Truth trajectory CSV t_s,x_m,y_m[,yaw_rad].")],
+    ranges: Annotated[
+        Path | None, typer.Option("--ranges", help="Range log: its time span is the span scored.")
+    ] = None,
+    out: Annotated[Path | None, typer.Option("--out", help="Write the result here (score.json).")] = None,
+    label: Annotated[str | None, typer.Option("--label", help="Name shown by `compare`.")] = None,
+) -> None:
+    """Score a trajectory against truth (estimate interpolated at every truth stamp; docs/evaluation.md)."""
+    from .commands.compare import metrics_line
+    from .commands.score import score_to_file
+
+    doc = score_to_file(estimate, truth, ranges, out, label=label)
+    typer.echo(metrics_line(doc["metrics"]))
+    if out is not None:
+        typer.echo(f"wrote {out}")
+
+
+@app.command("compare")
+def compare_cmd(
+    results: Annotated[
+        list[str], typer.Argument(help="summary.json, locate.json, score.json or their directories.")
+    ],
+    markdown: Annotated[bool, typer.Option("--markdown", help="Print a Markdown table.")] = False,
+) -> None:
+    """Print results side by side: campaign summaries (a row per scenario x config) and single runs."""
+    from .commands.compare import compare
+
+    typer.echo(compare(results, markdown=markdown))
 
 
 # --- channel: learn channel profiles from measurements, validate them (issue 5) -----------------

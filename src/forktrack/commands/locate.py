@@ -14,8 +14,12 @@ A ROS 1 bag (``.bag``), a ROS 2 MCAP file (``.mcap``) or a rosbag2 directory is 
 the inputs plus the estimates on ``/gtec/kfpos`` to a new bag (docs/ros.md).
 
 Output: ``estimate.csv`` — ``t_s,x_m,y_m,yaw_rad,cov_xx_m2,cov_xy_m2,cov_yy_m2,sensor`` at every
-update (``sensor`` is the batch's sensor: uwb, imu or flow) — and ``locate.json`` (inputs, what
-was skipped, locator counters, and metrics when a truth trajectory is available).
+update (``sensor`` is the batch's sensor: uwb, imu or flow) — and ``locate.json`` (the
+configuration, the effective locator configuration, what was skipped, locator counters, and —
+when a truth trajectory is available — the metrics of :func:`forktrack.evaluation.score`: planar
+RMSE / MAE / p50 / p95 / max, heading errors, coverage, under the rule of
+:func:`evaluation_rule`). With truth, ``trajectory.png`` / ``.svg`` (estimate, truth, anchors)
+are written beside ``estimate.csv``.
 """
 
 from __future__ import annotations
@@ -28,14 +32,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ..campaign import HEADING_SENSORS, correct_range_bias
+from ..campaign import HEADING_SENSORS, SIMULATED_RULE, correct_range_bias, stream_span
 from ..channel import get_profile
 from ..errors import DataError, ForktrackError
 from ..estimation import Estimate, LocatorConfig, ObsKind, parse_config, run_locator
+from ..evaluation import TRUTH_STAMPS, EvaluationResult, Scored, Track, score
 from ..io.atomic import atomic_write_text
-from ..io.run_dir import RunInputs, read_run_dir, read_streams
-from ..metrics import RunMetrics, heading_errors, position_errors
+from ..io.run_dir import RUN_FORMAT, RunInputs, read_run_dir, read_streams
 
+#: the ``kind`` key of locate.json (what ``forktrack compare`` recognises)
+LOCATE_KIND = "forktrack-locate"
 SENSOR_LABELS = {int(ObsKind.RANGE): "uwb", int(ObsKind.IMU): "imu", int(ObsKind.FLOW): "flow"}
 
 
@@ -108,17 +114,33 @@ def estimate_csv_text(est: Estimate) -> str:
     return "\n".join(lines) + "\n"
 
 
-def metrics_of(est: Estimate, inputs: RunInputs, config: str) -> dict | None:
-    """Position (and heading) error statistics against the truth trajectory, if there is one."""
+def evaluation_rule(inputs: RunInputs) -> str:
+    """The evaluation rule of ``inputs`` (docs/evaluation.md): ``uwb-updates`` for a simulated run
+    (meta.json, or a bag's /forktrack/meta, of format forktrack-run; the campaign's rule), else
+    ``truth-stamps`` (real logs: the estimate interpolated at every truth stamp)."""
+    return SIMULATED_RULE if inputs.meta.get("format") == RUN_FORMAT else TRUTH_STAMPS
+
+
+def evaluate_locate(est: Estimate, inputs: RunInputs, config: str) -> Scored | None:
+    """Score the estimate against the truth trajectory, if there is one (None otherwise)."""
     truth = inputs.truth
     if truth is None or len(truth) < 2:
         return None
-    errors, mask = position_errors(est.t_s, est.x_m, est.y_m, truth.t_s, truth.x_m, truth.y_m)
-    out = {"evaluated": int(mask.sum()), "position": RunMetrics.from_errors(errors).as_dict()}
-    if parse_config(config)[0] & HEADING_SENSORS and np.isfinite(truth.yaw_rad).all():
-        h, _ = heading_errors(est.t_s, est.yaw_rad, truth.t_s, truth.yaw_rad)
-        out["heading_mae_rad"] = float(np.mean(h))
-    return out
+    track = Track.from_estimate(est, with_yaw=bool(parse_config(config)[0] & HEADING_SENSORS))
+    return score(track, truth, rule=evaluation_rule(inputs), span_s=stream_span(inputs.ranges))
+
+
+def write_trajectory_figure(est: Estimate, inputs: RunInputs, config: str, path: Path) -> list[Path]:
+    """Estimate (every update), truth and anchors as ``path.png`` / ``path.svg``."""
+    from ..report.figures import plot_trajectories
+    from ..report.floorplan import FloorPlan
+
+    a = inputs.anchors
+    anchors = zip(a.anchor_id, a.x_m, a.y_m, strict=True)
+    floor = FloorPlan(anchors=[(aid, float(x), float(y)) for aid, x, y in anchors])
+    truth = np.column_stack([inputs.truth.x_m, inputs.truth.y_m])
+    return plot_trajectories(floor, truth, {config: np.column_stack([est.x_m, est.y_m])}, path,
+                             f"{config}: estimate and truth")  # fmt: skip
 
 
 def locate(
@@ -144,18 +166,24 @@ def locate(
     est = run_locator(inputs.anchors, ranges, inputs.imu, inputs.flow, config, cfg)
     if len(est) == 0:
         raise DataError("the locator never initialised: no UWB cycle with 3 or more usable ranges")
+    locator = json.loads(json.dumps(dataclasses.asdict(cfg), default=_json_default))
+    scored = evaluate_locate(est, inputs, config)
+    evaluation = EvaluationResult.of(scored, config=config, locator=locator) if scored is not None else None
     result = {
+        "kind": LOCATE_KIND,
         "config": config,
         "range_bias_correction": prof.name if prof is not None else None,
-        "locator": {k: v for k, v in dataclasses.asdict(cfg).items()},
+        "locator": locator,
         "updates": len(est),
         "counts": est.counts,
         "skipped": inputs.report.skipped,
         "notes": inputs.report.notes,
-        "metrics": metrics_of(est, inputs, config),
+        "metrics": evaluation.metrics_dict() if evaluation is not None else None,
     }
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "estimate.csv", estimate_csv_text(est))
+    if scored is not None:
+        result["figures"] = [p.name for p in write_trajectory_figure(est, inputs, config, out / "trajectory")]
     atomic_write_text(out / "locate.json", json.dumps(result, indent=2, default=_json_default) + "\n")
     if bag_out is not None:
         from ..io.rosbag_write import content_of_inputs, write_bag

@@ -2,11 +2,17 @@
 
 ``summary.json``::
 
-    {"scenarios": {NAME: {"runs": N,
+    {"kind": "forktrack-campaign",
+     "scenarios": {NAME: {"runs": N,
                           "link_time_fraction": {"los", "nlos_soft", "nlos_hard", "out"},
                           "configs": {CONFIG: {"mae_m", "mae_ci95_m": [lo, hi], "rmse_m", "p50_m",
-                                               "p95_m", "max_m", "heading_mae_rad", ...}}}},
-     "seed": S, "configs": [...], "evaluation": "...", "versions": {...}}
+                                               "p95_m", "max_m", "heading_mae_rad", "samples",
+                                               "coverage", ...}}}},
+     "seed": S, "configs": [...], "evaluation": "...", "evaluation_rule": "uwb-updates",
+     "versions": {...}}
+
+Errors follow :func:`forktrack.evaluation.score` (rule ``uwb-updates``); ``coverage`` is the pooled
+fraction of truth stamps in the range logs' spans that lie inside the estimates' spans.
 
 ``heading_mae_rad`` is null for configurations that cannot observe the heading (UWB only).
 Every file is written atomically and ``summary.json`` last, so its presence marks a complete
@@ -22,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..campaign import SIMULATED_RULE
 from ..io.atomic import atomic_write_text
 from .figures import plot_ecdf, plot_mae_bars, plot_trajectories
 from .floorplan import floorplan_of
@@ -31,7 +38,10 @@ EVALUATION = (
     "update) against truth interpolated there; mae_m pooled over all samples of all runs; "
     "mae_ci95_m Student-t 95% interval of the per-run MAEs; rmse_m from pooled squared errors"
 )
-SUMMARY_KEYS = ("mae_m", "mae_ci95_m", "rmse_m", "p50_m", "p95_m", "max_m", "heading_mae_rad", "samples")
+SUMMARY_KEYS = ("mae_m", "mae_ci95_m", "rmse_m", "p50_m", "p95_m", "max_m", "heading_mae_rad", "samples",
+                "coverage")  # fmt: skip
+#: the ``kind`` key of summary.json (what ``forktrack compare`` recognises)
+SUMMARY_KIND = "forktrack-campaign"
 RUN_COLUMNS = ("scenario", "run", "config", "mae_m", "rmse_m", "p50_m", "p95_m", "max_m", "samples",
                "heading_mae_rad")  # fmt: skip
 
@@ -66,11 +76,13 @@ def summary_dict(result) -> dict:
             "configs": configs,
         }
     return {
+        "kind": SUMMARY_KIND,
         "scenarios": scenarios,
         "seed": result.seed,
         "configs": list(result.configs),
         "range_bias_correction": result.bias_correction,
         "evaluation": EVALUATION,
+        "evaluation_rule": SIMULATED_RULE,
         "versions": versions(),
     }
 
