@@ -48,8 +48,9 @@ from .estimation import (
 )
 from .estimation.robust import DOWNWEIGHT_LEVEL, ROBUST_STRATEGIES
 from .evaluation import UWB_UPDATES, Coverage, Track, score
+from .locator_config import locator_config_for
 from .metrics import RunMetrics, summarize
-from .scenario import LoadedScenario, Scenario, load_scenario
+from .scenario import LoadedScenario, load_scenario
 from .simulation import SimulatedRun, simulate_run
 from .streams import LINK_CLASS_NAMES, LinkClass, RangeStream
 
@@ -70,14 +71,6 @@ def stream_span(stream) -> tuple[float, float]:
 def run_seed_sequence(seed: int, scenario_name: str, run: int) -> np.random.SeedSequence:
     """The seed of one replay: independent of run count, scenario order and worker count."""
     return np.random.SeedSequence(seed, spawn_key=(zlib.crc32(scenario_name.encode("utf-8")), run))
-
-
-def locator_config_for(scn: Scenario, base: LocatorConfig | None = None) -> LocatorConfig:
-    """The locator's vehicle geometry (tag height, flow lever arm) taken from the scenario."""
-    base = base or LocatorConfig()
-    return dataclasses.replace(
-        base, tag_z_m=scn.vehicle.tag_height_m, flow_lever_arm_m=tuple(scn.vehicle.flow_lever_arm_m)
-    )
 
 
 def correct_range_bias(ranges: RangeStream, profile: ChannelProfile) -> RangeStream:

@@ -149,9 +149,15 @@ def locate_cmd(
     bag_out: Annotated[
         Path | None, typer.Option("--bag-out", help="Write inputs + /gtec/kfpos estimates to .bag/.mcap.")
     ] = None,
+    locator_config: Annotated[
+        Path | None, typer.Option("--locator-config", help="Locator YAML (docs/locator-config.md).")
+    ] = None,
 ) -> None:
     """Run the IEKF locator on a simulated run, a ROS bag / MCAP, or CSV logs; write estimate.csv."""
     from .commands.locate import Geometry, LogPaths, is_bag, load_inputs, locate
+    from .locator_config import load_locator_file
+
+    section = load_locator_file(locator_config) if locator_config is not None else None
 
     paths = None
     bag_input = run_dir is not None and is_bag(run_dir)
@@ -182,6 +188,7 @@ def locate_cmd(
         profile=profile,
         bias_correction=not no_bias_correction,
         bag_out=bag_out,
+        locator_section=section,
     )
     summary = inputs.report.summary()
     if summary != "nothing read":

@@ -45,3 +45,7 @@ class DataError(ForktrackError):
 
 class ProfileError(DataError):
     """A channel profile that is unknown, unreadable or invalid."""
+
+
+class ConfigError(ForktrackError):
+    """A configuration file (e.g. ``--locator-config``) that cannot be read or does not validate."""

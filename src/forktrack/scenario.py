@@ -2,8 +2,9 @@
 
 This is the one place for the rules of user input. A scenario is a YAML file with the top-level
 keys ``name``, ``description``, ``building``, ``anchors``, ``vehicle``, ``sensors``, ``route``,
-``campaign``, ``simulation`` and ``survey`` (docs/scenario.md documents every key with units and
-defaults). Units are SI; angles in files are degrees where the key says ``_deg``.
+``campaign``, ``simulation``, ``survey`` and ``locator`` (docs/scenario.md documents every key
+with units and defaults; docs/locator-config.md the ``locator`` keys). Units are SI; angles in
+files are degrees where the key says ``_deg``.
 
 Every mistake — unknown key, wrong type, negative thickness, duplicate anchor id, anchor outside
 the building, a route that leaves the building, an unreadable file — is raised as a
@@ -18,10 +19,11 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from .errors import ForktrackError, ScenarioError
+from .errors import ScenarioError
+from .locator_config import LocatorFieldError, LocatorSection
+from .yaml_input import format_loc, read_yaml
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -224,6 +226,8 @@ class Scenario(_Model):
     campaign: Campaign = Campaign()
     simulation: Simulation = Simulation()
     survey: list[SurveyPoint] = []
+    #: the locator's parameters (docs/locator-config.md); None: defaults + the vehicle geometry
+    locator: LocatorSection | None = None
 
     @field_validator("anchors")
     @classmethod
@@ -277,58 +281,14 @@ class _FieldError(ValueError):
 
 
 # -------------------------------------------------------------------------------------- loading
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """SafeLoader that rejects a mapping with a repeated key (PyYAML keeps the last silently)."""
-
-
-def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
-    seen = set()
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=deep)
-        if key in seen:
-            raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", key_node.start_mark)
-        seen.add(key)
-    return loader.construct_mapping(node, deep=deep)
-
-
-_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
-
-
-def read_yaml(path: Path, error: type[ForktrackError] = ScenarioError) -> object:
-    """Parse a YAML file (unique keys enforced); unreadable or malformed files raise ``error``."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise error(f"cannot read file ({exc.strerror or exc})", file=path) from None
-    except UnicodeDecodeError:
-        raise error("not a UTF-8 text file", file=path) from None
-    try:
-        return yaml.load(text, Loader=_UniqueKeyLoader)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else "yaml"
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise error(f"invalid YAML: {problem}", file=path, field=where) from None
-
-
-def format_loc(loc: tuple) -> str:
-    """Pydantic error location → ``building.walls[2].thickness_m``."""
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        elif part in ("function-after", "function-before") or str(part).startswith("function-"):
-            continue
-        else:
-            out += ("." if out else "") + str(part)
-    return out or "<root>"
-
-
 def _validation_error(exc: ValidationError, path: Path) -> ScenarioError:
     err = exc.errors()[0]
     ctx_err = (err.get("ctx") or {}).get("error")
     if isinstance(ctx_err, _FieldError):
         return ScenarioError(ctx_err.reason, file=path, field=ctx_err.field)
+    if isinstance(ctx_err, LocatorFieldError):  # a LocatorConfig check: path inside `locator:`
+        field = f"{format_loc(tuple(err['loc']))}.{ctx_err.field}"
+        return ScenarioError(ctx_err.reason, file=path, field=field)
     loc = format_loc(tuple(err["loc"]))
     kind = err["type"]
     if kind == "extra_forbidden":

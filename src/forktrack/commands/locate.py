@@ -24,7 +24,6 @@ are written beside ``estimate.csv``.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 from dataclasses import dataclass
@@ -39,6 +38,7 @@ from ..estimation import Estimate, LocatorConfig, ObsKind, parse_config, run_loc
 from ..evaluation import TRUTH_STAMPS, EvaluationResult, Scored, Track, score
 from ..io.atomic import atomic_write_text
 from ..io.run_dir import RUN_FORMAT, RunInputs, read_run_dir, read_streams
+from ..locator_config import apply_section, config_dict, with_geometry
 
 #: the ``kind`` key of locate.json (what ``forktrack compare`` recognises)
 LOCATE_KIND = "forktrack-locate"
@@ -67,17 +67,38 @@ def read_logs(paths: LogPaths) -> RunInputs:
     return read_streams(paths.anchors, paths.ranges, paths.imu, paths.flow, paths.truth)
 
 
-def _locator_config(inputs: RunInputs, geometry: Geometry) -> LocatorConfig:
-    meta = inputs.meta
-    tag_z = geometry.tag_z_m if geometry.tag_z_m is not None else meta.get("tag_z_m")
-    if tag_z is None:
+def _meta_geometry(meta: dict) -> dict:
+    """The vehicle geometry a run's meta.json records, as locator fields (checked numbers)."""
+    out = {}
+    for key in ("tag_z_m", "flow_lever_arm_m", "tag_lever_arm_m", "imu_lever_arm_m"):
+        if key not in meta:
+            continue
+        value = meta[key]
+        ok = isinstance(value, int | float) and math.isfinite(value)
+        if key != "tag_z_m":
+            ok = isinstance(value, list) and len(value) == 2
+            ok = ok and all(isinstance(v, int | float) and math.isfinite(v) for v in value)
+            value = tuple(float(v) for v in value) if ok else value
+        if not ok:
+            raise DataError(f"{key} must be {'a number' if key == 'tag_z_m' else '[x, y]'}, got {value!r}",
+                            field=f"meta.json: {key}")  # fmt: skip
+        out[key] = value if key != "tag_z_m" else float(value)
+    return out
+
+
+def effective_locator_config(inputs: RunInputs, geometry: Geometry, section=None) -> LocatorConfig:
+    """Defaults < the run's meta.json geometry < ``section`` (a ``--locator-config`` file's keys)
+    < the command-line geometry (``--tag-z``, ``--flow-lever-arm``); see docs/locator-config.md."""
+    cfg = with_geometry(LocatorConfig(), _meta_geometry(inputs.meta))
+    cfg = apply_section(cfg, section)
+    cli = {"tag_z_m": geometry.tag_z_m, "flow_lever_arm_m": geometry.flow_lever_arm_m}
+    cfg = with_geometry(cfg, {k: v for k, v in cli.items() if v is not None})
+    tag_z_given = "tag_z_m" in inputs.meta or geometry.tag_z_m is not None
+    if not tag_z_given and (section is None or "tag_z_m" not in section.model_fields_set):
         raise ForktrackError(
             "the logs come without a scenario: give the tag height z̄ of eq. 4", field="--tag-z"
         )
-    arm = geometry.flow_lever_arm_m or tuple(meta.get("flow_lever_arm_m", (0.0, 1.0)))
-    if not (isinstance(tag_z, int | float) and math.isfinite(tag_z)):
-        raise DataError(f"tag_z_m must be a number, got {tag_z!r}", field="meta.json: tag_z_m")
-    return LocatorConfig(tag_z_m=float(tag_z), flow_lever_arm_m=(float(arm[0]), float(arm[1])))
+    return cfg
 
 
 def _profile_for(inputs: RunInputs, profile: str | None, bias_correction: bool):
@@ -152,21 +173,23 @@ def locate(
     profile: str | None,
     bias_correction: bool,
     bag_out: Path | None = None,
+    locator_section=None,
 ) -> dict:
     """Run the locator on ``inputs`` and write estimate.csv and locate.json to ``out`` (and, with
-    ``bag_out``, the inputs plus ``/gtec/kfpos`` estimates to a bag)."""
+    ``bag_out``, the inputs plus ``/gtec/kfpos`` estimates to a bag). ``locator_section`` is a
+    validated ``--locator-config`` (:func:`forktrack.locator_config.load_locator_file`)."""
     if bag_out is not None:
         from ..io.rosbag_write import bag_version
 
         bag_version(bag_out)
     _check_config(config, inputs)
-    cfg = _locator_config(inputs, geometry)
+    cfg = effective_locator_config(inputs, geometry, locator_section)
     prof = _profile_for(inputs, profile, bias_correction)
     ranges = correct_range_bias(inputs.ranges, prof) if prof is not None else inputs.ranges
     est = run_locator(inputs.anchors, ranges, inputs.imu, inputs.flow, config, cfg)
     if len(est) == 0:
         raise DataError("the locator never initialised: no UWB cycle with 3 or more usable ranges")
-    locator = json.loads(json.dumps(dataclasses.asdict(cfg), default=_json_default))
+    locator = config_dict(cfg)
     scored = evaluate_locate(est, inputs, config)
     evaluation = EvaluationResult.of(scored, config=config, locator=locator) if scored is not None else None
     result = {

@@ -3,7 +3,7 @@
 ``summary.json``::
 
     {"kind": "forktrack-campaign",
-     "scenarios": {NAME: {"runs": N,
+     "scenarios": {NAME: {"runs": N, "locator": {...effective locator configuration...},
                           "link_time_fraction": {"los", "nlos_soft", "nlos_hard", "out"},
                           "configs": {CONFIG: {"mae_m", "mae_ci95_m": [lo, hi], "rmse_m", "p50_m",
                                                "p95_m", "max_m", "heading_mae_rad", "samples",
@@ -30,6 +30,7 @@ import numpy as np
 from .. import __version__
 from ..campaign import SIMULATED_RULE
 from ..io.atomic import atomic_write_text
+from ..locator_config import config_dict, locator_config_for
 from .figures import plot_ecdf, plot_mae_bars, plot_trajectories
 from .floorplan import floorplan_of
 
@@ -72,6 +73,7 @@ def summary_dict(result) -> dict:
                 configs[c]["screening"] = screening
         scenarios[name] = {
             "runs": len(sr.runs),
+            "locator": config_dict(locator_config_for(sr.loaded.scenario)),
             "link_time_fraction": sr.link_time_fraction(),
             "configs": configs,
         }

@@ -30,9 +30,10 @@ stamp is the ROS time of arrival; ``--hz 1000`` on ``rosbag play`` keeps ``/cloc
 Options (each also a private ROS param, ``~name`` with ``_`` for ``-``; the command line wins):
 ``--config``, ``--tag-id``, ``--tag-z``, ``--flow-lever-arm X Y``, ``--profile``,
 ``--no-bias-correction``, ``--anchors``, ``--rate``, ``--every-update``, ``--latency``,
-``--cycle-timeout``, ``--frame-id``, ``--topic KIND=NAME`` (uwb, anchors, imu, flow, meta,
-estimate; param ``~topics/KIND``). ROS remappings (``/gtec/gazebo/imu:=/my/imu``, ``__name:=…``)
-work as for any rospy node. Run: ``python -m forktrack.ros.node --config uwb+imu+flow``.
+``--cycle-timeout``, ``--frame-id``, ``--locator-config FILE`` (docs/locator-config.md),
+``--topic KIND=NAME`` (uwb, anchors, imu, flow, meta, estimate; param ``~topics/KIND``). ROS
+remappings (``/gtec/gazebo/imu:=/my/imu``, ``__name:=…``) work as for any rospy node. Run:
+``python -m forktrack.ros.node --config uwb+imu+flow``.
 """
 
 from __future__ import annotations
@@ -67,6 +68,7 @@ _FIELDS = {
     "idle_flush": "idle_flush_s",
     "anchor_wait": "anchor_wait_s",
     "frame_id": "frame_id",
+    "locator_config": "locator_config",
 }
 
 
@@ -90,6 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--idle-flush", type=float, help="process all after [s] wall without input (default 1)")
     p.add_argument("--anchor-wait", type=float, help="events wait [s] for the first anchors (default 5)")
     p.add_argument("--frame-id", help="frame of the published pose (default world)")
+    p.add_argument("--locator-config", help="locator parameters YAML (docs/locator-config.md)")
     p.add_argument(
         "--topic",
         action="append",

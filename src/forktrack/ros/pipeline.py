@@ -68,6 +68,7 @@ class Settings:
     anchor_wait_s: float = 5.0  #: events wait this long (ROS time) for the first anchors
     frame_id: str = rm.WORLD_FRAME
     topics: dict[str, list[str]] = field(default_factory=dict)  #: kind → candidate topics
+    locator_config: str | None = None  #: locator parameters YAML (docs/locator-config.md)
 
     def topic_candidates(self) -> dict[str, list[str]]:
         """Topics per input kind: an override, else the paper's name then the original's later one."""
@@ -120,6 +121,11 @@ class Pipeline:
             from forktrack.channel import get_profile
 
             self.profile = get_profile(settings.profile)
+        self.locator_section = None  #: the validated --locator-config (loaded now: a bad file fails at start)
+        if settings.locator_config:
+            from forktrack.locator_config import load_locator_file
+
+            self.locator_section = load_locator_file(settings.locator_config)
         self.loc: OnlineLocator | None = None
         self.heap: list[tuple] = []
         self._n = 0  # arrival counter (heap tie-break)
@@ -231,16 +237,24 @@ class Pipeline:
             self.log.warning("meta: not a JSON std_msgs/String; ignored")
 
     # --- processing -----------------------------------------------------------------------------------
-    def _make_locator(self) -> OnlineLocator:
+    def make_locator(self) -> OnlineLocator:
+        """The online locator for the anchors, meta and options known now (docs/locator-config.md)."""
+        from forktrack.locator_config import apply_section, with_geometry
+
         s, meta = self.s, self.meta
+        section = self.locator_section
         tag_z = s.tag_z_m if s.tag_z_m is not None else meta.get("tag_z_m")
-        if tag_z is None:
-            tag_z = LocatorConfig().tag_z_m
-            self.log.warning("no tag height (--tag-z) and no /forktrack/meta: using z = %.2f m", tag_z)
-        arm = s.flow_lever_arm_m or tuple(meta.get("flow_lever_arm_m", LocatorConfig().flow_lever_arm_m))
-        cfg = LocatorConfig(
-            tag_z_m=float(tag_z), flow_lever_arm_m=(float(arm[0]), float(arm[1])), unknown_anchor="skip"
-        )
+        if tag_z is None and (section is None or "tag_z_m" not in section.model_fields_set):
+            self.log.warning("no tag height (--tag-z, /forktrack/meta or --locator-config): using z = %.2f m",
+                             LocatorConfig().tag_z_m)  # fmt: skip
+        meta_geometry = {"tag_z_m": meta.get("tag_z_m"), "flow_lever_arm_m": meta.get("flow_lever_arm_m")}
+        cli = {"tag_z_m": s.tag_z_m, "flow_lever_arm_m": s.flow_lever_arm_m}
+        # precedence: defaults < /forktrack/meta < --locator-config < --tag-z / --flow-lever-arm
+        cfg = with_geometry(LocatorConfig(unknown_anchor="skip"),
+                            {k: float(v) if k == "tag_z_m" else tuple(float(a) for a in v)
+                             for k, v in meta_geometry.items() if v is not None})  # fmt: skip
+        cfg = apply_section(cfg, section)
+        cfg = with_geometry(cfg, {k: v for k, v in cli.items() if v is not None})
         prof = self.profile
         if prof is None and s.bias_correction and meta.get("profile"):
             from forktrack.channel import get_profile
@@ -271,7 +285,7 @@ class Pipeline:
         while self.heap and self.heap[0][0] <= horizon:
             t, code, _, payload = heapq.heappop(self.heap)
             if self.loc is None:
-                self.loc = self._make_locator()
+                self.loc = self.make_locator()
             loc = self.loc
             if code == 0:
                 step = loc.add_cycle(t, *payload)

@@ -1,0 +1,46 @@
+# forktrack locator configuration — reference file with every key at its default
+# (docs/locator-config.md documents each key; units SI). Use it as
+#   forktrack locate RUN_DIR --locator-config locator.yaml
+#   forktrack ros-node --locator-config locator.yaml
+# or paste the keys under `locator:` in a scenario file. Only the keys you keep count: delete a
+# line and that value comes from the scenario / run / defaults instead.
+
+# --- process noise (motion model: constant acceleration + constant turn rate) ---
+jerk_sigma: 0.1                  # √ white-jerk spectral density [m/s^2.5] (paper's "max jolt")
+yaw_accel_density: 0.5           # white angular-acceleration spectral density [rad²/s³]
+
+# --- measurement noise ---
+range_sigma_m: 0.1               # σ of one UWB range [m]
+imu_accel_sigma_mps2: 0.5        # σ of body specific force x/y [m/s²] (noise + unestimated bias)
+imu_yaw_sigma_rad: 0.01          # σ of the IMU yaw [rad]
+imu_gyro_sigma_radps: 0.002      # σ of gyro z [rad/s]
+flow_velocity_sigma_mps: 0.02    # σ of the flow camera's mean body velocity [m/s]
+flow_yaw_rate_sigma_radps: 0.01  # σ of the flow sensor's yaw rate [rad/s]
+flow_min_quality: 1              # skip flow rows with quality below this (0..255)
+
+# --- vehicle geometry: normally taken from the scenario's vehicle section or the run's meta.json;
+# uncomment only to make the filter assume a different geometry ---
+# tag_z_m: 1.5                   # UWB tag height z̄ [m] (eq. 4)
+# flow_lever_arm_m: [0.0, 1.0]   # flow camera, body frame x forward, y left [m]
+
+# --- initial uncertainty (after the first multilateration fix) ---
+init_velocity_sigma_mps: 2.0     # [m/s]
+init_accel_sigma_mps2: 1.0       # [m/s²]
+init_yaw_rate_sigma_radps: 0.5   # [rad/s]
+
+# --- iterated update (paper §5) ---
+max_iter: 50                     # iteration limit
+tol: 1.0e-4                      # stop when the cost falls by less than this fraction
+unknown_anchor: error            # error | skip: a range to an anchor that is not listed
+
+# --- robust UWB strategies (configurations <sensors>+gate|loo|huber|cauchy|cls|nlos; docs/nlos.md) ---
+robust:
+  gate_probability: 0.997        # χ²₁ quantile of the per-range innovation gate
+  loo_probability: 0.999         # χ²₁ quantile of the leave-one-anchor-out test
+  loo_min_ranges: 4              # leave-one-out only with at least this many ranges
+  huber_k: 2.0                   # Huber threshold [σ]
+  cauchy_c: 2.385                # Cauchy scale [σ]
+  hard_reject_probability: 0.5   # reject a range with classifier P(NLOS-hard) ≥ this
+  soft_var_scale: 4.0            # variance factor of a certain NLOS-soft range
+  hard_var_scale: 100.0          # variance factor of a certain, not rejected NLOS-hard range
+  reopen_cycles: 5               # failing cycles before a lost track is re-opened
