@@ -239,3 +239,13 @@ def test_ros_pipeline_precedence(run_b, tmp_path):
     (tmp_path / "bad.yaml").write_text("robust: {gate_probability: 2}\n")
     with pytest.raises(ConfigError, match=re.escape("locator.robust.gate_probability: must be in")):
         Pipeline(Settings(locator_config=str(tmp_path / "bad.yaml")))
+
+
+def test_ros_node_option_reaches_the_settings(tmp_path):
+    from forktrack.ros.node import build_parser, settings_from
+
+    args = build_parser().parse_args(["--locator-config", str(tmp_path / "l.yaml"), "--tag-z", "1.2"])
+    settings, _ = settings_from(args, {})
+    assert settings.locator_config == str(tmp_path / "l.yaml") and settings.tag_z_m == 1.2
+    settings, _ = settings_from(build_parser().parse_args([]), {"locator_config": "from-param.yaml"})
+    assert settings.locator_config == "from-param.yaml"  # also the private ROS param ~locator_config
