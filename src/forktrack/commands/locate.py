@@ -14,8 +14,12 @@ A ROS 1 bag (``.bag``), a ROS 2 MCAP file (``.mcap``) or a rosbag2 directory is 
 the inputs plus the estimates on ``/gtec/kfpos`` to a new bag (docs/ros.md).
 
 Output: ``estimate.csv`` — ``t_s,x_m,y_m,yaw_rad,cov_xx_m2,cov_xy_m2,cov_yy_m2,sensor`` at every
-update (``sensor`` is the batch's sensor: uwb, imu or flow) — and ``locate.json`` (inputs, what
-was skipped, locator counters, and metrics when a truth trajectory is available).
+update (``sensor`` is the batch's sensor: uwb, imu or flow) — and ``locate.json`` (the
+configuration, the effective locator configuration, what was skipped, locator counters, and —
+when a truth trajectory is available — the metrics of :func:`forktrack.evaluation.score`: planar
+RMSE / MAE / p50 / p95 / max, heading errors, coverage, under the rule of
+:func:`evaluation_rule`). With truth, ``trajectory.png`` / ``.svg`` (estimate, truth, anchors)
+are written beside ``estimate.csv``.
 """
 
 from __future__ import annotations
@@ -28,14 +32,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ..campaign import HEADING_SENSORS, correct_range_bias
+from ..campaign import HEADING_SENSORS, SIMULATED_RULE, correct_range_bias, stream_span
 from ..channel import get_profile
 from ..errors import DataError, ForktrackError
 from ..estimation import Estimate, LocatorConfig, ObsKind, parse_config, run_locator
+from ..evaluation import TRUTH_STAMPS, EvaluationResult, Scored, Track, score
 from ..io.atomic import atomic_write_text
-from ..io.run_dir import RunInputs, read_run_dir, read_streams
-from ..metrics import RunMetrics, heading_errors, position_errors
+from ..io.run_dir import RUN_FORMAT, RunInputs, read_run_dir, read_streams
+from ..locator_config import apply_section, config_dict, with_geometry
 
+#: the ``kind`` key of locate.json (what ``forktrack compare`` recognises)
+LOCATE_KIND = "forktrack-locate"
 SENSOR_LABELS = {int(ObsKind.RANGE): "uwb", int(ObsKind.IMU): "imu", int(ObsKind.FLOW): "flow"}
 
 
@@ -61,17 +68,38 @@ def read_logs(paths: LogPaths) -> RunInputs:
     return read_streams(paths.anchors, paths.ranges, paths.imu, paths.flow, paths.truth)
 
 
-def _locator_config(inputs: RunInputs, geometry: Geometry) -> LocatorConfig:
-    meta = inputs.meta
-    tag_z = geometry.tag_z_m if geometry.tag_z_m is not None else meta.get("tag_z_m")
-    if tag_z is None:
+def _meta_geometry(meta: dict) -> dict:
+    """The vehicle geometry a run's meta.json records, as locator fields (checked numbers)."""
+    out = {}
+    for key in ("tag_z_m", "flow_lever_arm_m", "tag_lever_arm_m", "imu_lever_arm_m"):
+        if key not in meta:
+            continue
+        value = meta[key]
+        ok = isinstance(value, int | float) and math.isfinite(value)
+        if key != "tag_z_m":
+            ok = isinstance(value, list) and len(value) == 2
+            ok = ok and all(isinstance(v, int | float) and math.isfinite(v) for v in value)
+            value = tuple(float(v) for v in value) if ok else value
+        if not ok:
+            raise DataError(f"{key} must be {'a number' if key == 'tag_z_m' else '[x, y]'}, got {value!r}",
+                            field=f"meta.json: {key}")  # fmt: skip
+        out[key] = value if key != "tag_z_m" else float(value)
+    return out
+
+
+def effective_locator_config(inputs: RunInputs, geometry: Geometry, section=None) -> LocatorConfig:
+    """Defaults < the run's meta.json geometry < ``section`` (a ``--locator-config`` file's keys)
+    < the command-line geometry (``--tag-z``, ``--flow-lever-arm``); see docs/locator-config.md."""
+    cfg = with_geometry(LocatorConfig(), _meta_geometry(inputs.meta))
+    cfg = apply_section(cfg, section)
+    cli = {"tag_z_m": geometry.tag_z_m, "flow_lever_arm_m": geometry.flow_lever_arm_m}
+    cfg = with_geometry(cfg, {k: v for k, v in cli.items() if v is not None})
+    tag_z_given = "tag_z_m" in inputs.meta or geometry.tag_z_m is not None
+    if not tag_z_given and (section is None or "tag_z_m" not in section.model_fields_set):
         raise ForktrackError(
             "the logs come without a scenario: give the tag height z̄ of eq. 4", field="--tag-z"
         )
-    arm = geometry.flow_lever_arm_m or tuple(meta.get("flow_lever_arm_m", (0.0, 1.0)))
-    if not (isinstance(tag_z, int | float) and math.isfinite(tag_z)):
-        raise DataError(f"tag_z_m must be a number, got {tag_z!r}", field="meta.json: tag_z_m")
-    return LocatorConfig(tag_z_m=float(tag_z), flow_lever_arm_m=(float(arm[0]), float(arm[1])))
+    return cfg
 
 
 def _profile_for(inputs: RunInputs, profile: str | None, bias_correction: bool):
@@ -108,17 +136,33 @@ def estimate_csv_text(est: Estimate) -> str:
     return "\n".join(lines) + "\n"
 
 
-def metrics_of(est: Estimate, inputs: RunInputs, config: str) -> dict | None:
-    """Position (and heading) error statistics against the truth trajectory, if there is one."""
+def evaluation_rule(inputs: RunInputs) -> str:
+    """The evaluation rule of ``inputs`` (docs/evaluation.md): ``uwb-updates`` for a simulated run
+    (meta.json, or a bag's /forktrack/meta, of format forktrack-run; the campaign's rule), else
+    ``truth-stamps`` (real logs: the estimate interpolated at every truth stamp)."""
+    return SIMULATED_RULE if inputs.meta.get("format") == RUN_FORMAT else TRUTH_STAMPS
+
+
+def evaluate_locate(est: Estimate, inputs: RunInputs, config: str) -> Scored | None:
+    """Score the estimate against the truth trajectory, if there is one (None otherwise)."""
     truth = inputs.truth
     if truth is None or len(truth) < 2:
         return None
-    errors, mask = position_errors(est.t_s, est.x_m, est.y_m, truth.t_s, truth.x_m, truth.y_m)
-    out = {"evaluated": int(mask.sum()), "position": RunMetrics.from_errors(errors).as_dict()}
-    if parse_config(config)[0] & HEADING_SENSORS and np.isfinite(truth.yaw_rad).all():
-        h, _ = heading_errors(est.t_s, est.yaw_rad, truth.t_s, truth.yaw_rad)
-        out["heading_mae_rad"] = float(np.mean(h))
-    return out
+    track = Track.from_estimate(est, with_yaw=bool(parse_config(config)[0] & HEADING_SENSORS))
+    return score(track, truth, rule=evaluation_rule(inputs), span_s=stream_span(inputs.ranges))
+
+
+def write_trajectory_figure(est: Estimate, inputs: RunInputs, config: str, path: Path) -> list[Path]:
+    """Estimate (every update), truth and anchors as ``path.png`` / ``path.svg``."""
+    from ..report.figures import plot_trajectories
+    from ..report.floorplan import FloorPlan
+
+    a = inputs.anchors
+    anchors = zip(a.anchor_id, a.x_m, a.y_m, strict=True)
+    floor = FloorPlan(anchors=[(aid, float(x), float(y)) for aid, x, y in anchors])
+    truth = np.column_stack([inputs.truth.x_m, inputs.truth.y_m])
+    return plot_trajectories(floor, truth, {config: np.column_stack([est.x_m, est.y_m])}, path,
+                             f"{config}: estimate and truth")  # fmt: skip
 
 
 def locate(
@@ -131,15 +175,17 @@ def locate(
     bias_correction: bool,
     bag_out: Path | None = None,
     init_window_s: float | None = None,
+    locator_section=None,
 ) -> dict:
     """Run the locator on ``inputs`` and write estimate.csv and locate.json to ``out`` (and, with
-    ``bag_out``, the inputs plus ``/gtec/kfpos`` estimates to a bag)."""
+    ``bag_out``, the inputs plus ``/gtec/kfpos`` estimates to a bag). ``locator_section`` is a
+    validated ``--locator-config`` (:func:`forktrack.locator_config.load_locator_file`)."""
     if bag_out is not None:
         from ..io.rosbag_write import bag_version
 
         bag_version(bag_out)
     _check_config(config, inputs)
-    cfg = _locator_config(inputs, geometry)
+    cfg = effective_locator_config(inputs, geometry, locator_section)
     prof = _profile_for(inputs, profile, bias_correction)
     ranges = correct_range_bias(inputs.ranges, prof) if prof is not None else inputs.ranges
     est = run_locator(
@@ -150,19 +196,25 @@ def locate(
             "the locator never initialised: no window of usable ranges ever covered 3 anchors "
             "(window: --init-window, default from the per-anchor range rate)"
         )
+    locator = config_dict(cfg)
+    scored = evaluate_locate(est, inputs, config)
+    evaluation = EvaluationResult.of(scored, config=config, locator=locator) if scored is not None else None
     result = {
+        "kind": LOCATE_KIND,
         "config": config,
         "range_bias_correction": prof.name if prof is not None else None,
-        "locator": {k: v for k, v in dataclasses.asdict(cfg).items()},
+        "locator": locator,
         "updates": len(est),
         "counts": est.counts,
         "init": est.init.as_dict() if est.init is not None else None,
         "skipped": inputs.report.skipped,
         "notes": inputs.report.notes,
-        "metrics": metrics_of(est, inputs, config),
+        "metrics": evaluation.metrics_dict() if evaluation is not None else None,
     }
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "estimate.csv", estimate_csv_text(est))
+    if scored is not None:
+        result["figures"] = [p.name for p in write_trajectory_figure(est, inputs, config, out / "trajectory")]
     atomic_write_text(out / "locate.json", json.dumps(result, indent=2, default=_json_default) + "\n")
     if bag_out is not None:
         from ..io.ros_building import building_cubes_of_meta
