@@ -100,3 +100,25 @@ def test_corridor_hard_bounce_length_by_hand():
 def test_all_builtins_load():
     for name in builtin_scenario_names():
         assert load_scenario(name).name == name
+
+
+@pytest.mark.parametrize("name", ["scenario-a", "scenario-b"])
+def test_paper_routes_cross_the_poor_floor_zones(name):
+    """The flow camera (1 m left of the centre) crosses the glossy strip (80: outlier-prone, below
+    the outlier threshold 100) for several seconds and stands over the dark dock area (35 < 50:
+    the camera fails) for at least one second, on the noise-free route."""
+    from forktrack.sensors import floor_quality
+    from forktrack.sensors.flow import outlier_probability
+
+    loaded = load_scenario(name)
+    flow = loaded.scenario.sensors.flow
+    truth = nominal_truth(loaded)
+    lx, ly = loaded.scenario.vehicle.flow_lever_arm_m
+    c, s = np.cos(truth.yaw_rad), np.sin(truth.yaw_rad)
+    q = floor_quality(truth.x_m + c * lx - s * ly, truth.y_m + s * lx + c * ly, flow)
+    dt = 1.0 / loaded.scenario.simulation.step_hz
+    glossy = np.count_nonzero(outlier_probability(q, flow) > 0) * dt
+    dark = np.count_nonzero(q < flow.fail_below_quality) * dt
+    assert glossy > 5.0
+    assert dark > 1.0
+    assert np.count_nonzero(q == flow.floor_quality) * dt > 0.6 * truth.t_s[-1]

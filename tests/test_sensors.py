@@ -35,10 +35,23 @@ IMU_QUIET = ImuSensor(
     gyro_noise_sigma_radps=0.0,
     gyro_bias_mean_radps=0.0,
     gyro_bias_sigma_radps=0.0,
+    accel_dynamic_bias_sigma_mps2_rts=0.0,
+    gyro_dynamic_bias_sigma_radps_rts=0.0,
+    yaw_offset_sigma_rad=0.0,
     yaw_noise_sigma_rad=0.0,
     gravity_mps2=G,
 )
-FLOW_QUIET = FlowSensor(noise_sigma_rad=0.0, distance_noise_sigma_m=0.0, floor_quality=255)
+#: only the white noise and the constant bias (the pre-dynamic-bias model)
+IMU_WHITE = ImuSensor(accel_dynamic_bias_sigma_mps2_rts=0.0, gyro_dynamic_bias_sigma_radps_rts=0.0,
+                      yaw_noise_sigma_rad=0.01)  # fmt: skip
+
+
+def _fs(**kw) -> FlowSensor:
+    """A flow sensor without quality jitter and message loss (the deterministic floor model)."""
+    return FlowSensor(**{"quality_sigma": 0.0, "message_loss_probability": 0.0, **kw})
+
+
+FLOW_QUIET = _fs(noise_sigma_rad=0.0, distance_noise_sigma_m=0.0, floor_quality=255)
 
 
 # ------------------------------------------------------------------------------------------ truth
@@ -151,9 +164,10 @@ def test_imu_lever_arm_angular_acceleration():
 
 
 def test_imu_noise_statistics():
-    """Stationary, 2000 s at 100 Hz (2e5 samples): residual std = configured σ (a few %), residual
-    mean = the drawn bias, |bias| ≈ bias_mean within 5 bias σ, yaw std = yaw σ."""
-    p = ImuSensor()
+    """Stationary, 2000 s at 100 Hz (2e5 samples), no dynamic bias: residual std = configured σ
+    (a few %), residual mean = the drawn bias, |bias| ≈ bias_mean within 5 bias σ, yaw error =
+    the white yaw noise plus the integrated gyro error (returned in the bias record)."""
+    p = IMU_WHITE
     truth = still_truth(2000.0)
     imu, bias = simulate_imu(truth, p, (0.0, 0.0), np.random.default_rng(7), step_hz=STEP_HZ)
     acc = np.column_stack([imu.ax_mps2, imu.ay_mps2, imu.az_mps2 - p.gravity_mps2])
@@ -166,24 +180,70 @@ def test_imu_noise_statistics():
         np.testing.assert_allclose(y.std(axis=0), sig, rtol=0.03)
         np.testing.assert_allclose(y.mean(axis=0), b, atol=5 * sig / n**0.5)
         np.testing.assert_allclose(np.abs(b), b_mean, atol=5 * b_sig)
-    assert imu.yaw_rad.std() == pytest.approx(p.yaw_noise_sigma_rad, rel=0.03)
+    drift = np.concatenate([[0.0], np.cumsum(gyr[:-1, 2]) / 100.0])  # Δt Σ_{j<k} (ω_meas − 0)
+    white = wrap_angles(imu.yaw_rad - drift)
+    assert white.std() == pytest.approx(p.yaw_noise_sigma_rad, rel=0.03)
+    np.testing.assert_allclose(wrap_angles(imu.yaw_rad - bias.yaw_error_rad), 0.0, atol=1e-12)
 
 
-def test_imu_bias_constant_in_run_and_sign_flips_across_seeds():
-    """Without white noise the residual is exactly the bias, on every sample; over 30 seeds the
-    bias differs and both signs appear (all equal has probability 2·0.5³⁰)."""
-    p = ImuSensor(accel_noise_sigma_mps2=0.0, gyro_noise_sigma_radps=0.0, yaw_noise_sigma_rad=0.0)
-    truth = still_truth(3.0)
-    signs, first = [], []
-    for seed in range(30):
-        imu, bias = simulate_imu(truth, p, (0.0, 0.0), np.random.default_rng(seed), step_hz=STEP_HZ)
-        np.testing.assert_allclose(imu.ax_mps2, bias.accel_mps2[0], rtol=0, atol=1e-15)
-        np.testing.assert_allclose(imu.az_mps2 - p.gravity_mps2, bias.accel_mps2[2], atol=1e-12)
-        np.testing.assert_allclose(imu.wz_radps, bias.gyro_radps[2], rtol=0, atol=1e-18)
-        signs.append(np.sign(bias.accel_mps2[0]))
-        first.append(bias.accel_mps2[0])
-    assert set(signs) == {-1.0, 1.0}
-    assert len(set(first)) == 30
+def test_imu_bias_draw_statistics_over_runs():
+    """4000 runs: Gazebo's draw b = ±N(µ, σ). The sign is + with probability ½ (binomial 4σ
+    band), |b| has mean µ and std σ (µ = 10σ here, so the fold at 0 is negligible): checked to
+    4 standard errors (σ/√n for the mean, σ/√(2n) for the std)."""
+    from forktrack.sensors.imu import draw_gazebo_bias
+
+    n = 4000
+    for mean, sigma in ((0.1, 0.01), (7.5e-6, 8e-7)):
+        rng = np.random.default_rng(11)
+        b = np.concatenate([draw_gazebo_bias(mean, sigma, rng) for _ in range(n // 3 + 1)])[:n]
+        assert abs(np.mean(b > 0) - 0.5) < 4 * 0.5 / n**0.5
+        assert abs(np.abs(b).mean() - mean) < 4 * sigma / n**0.5
+        assert abs(np.abs(b).std(ddof=1) - sigma) < 4 * sigma / (2 * n) ** 0.5
+
+
+def test_imu_dynamic_bias_variance_matches_gauss_markov():
+    """Dynamic bias only, 600 seeds × 60 s: Var b_d(t) = σ_b² (τ/2)(1 − e^{−2t/τ}) at t = 60 s
+    (τ = 20 s, so the process is well into its stationary regime, and τ = 1e6 s ≈ random walk
+    σ_b² t), and the lag-Δ autocorrelation e^{−Δ/τ}; 600 samples give a relative SE of the
+    variance of √(2/600) ≈ 6 %, checked to 4 SE."""
+    truth = still_truth(60.0)
+    for tau in (20.0, 1e6):
+        p = IMU_QUIET.model_copy(update=dict(accel_dynamic_bias_sigma_mps2_rts=2e-3,
+                                             accel_dynamic_bias_tau_s=tau))  # fmt: skip
+        end, mid = [], []
+        for seed in range(600):
+            imu, bias = simulate_imu(truth, p, (0.0, 0.0), np.random.default_rng(seed), step_hz=STEP_HZ)
+            np.testing.assert_allclose(imu.ax_mps2, bias.accel_dynamic_mps2[:, 0], atol=1e-15)
+            end.append(imu.ax_mps2[-1])
+            mid.append(imu.ax_mps2[-1001])  # 10 s earlier
+        t = imu.t_s[-1]
+        var = 2e-3**2 * tau / 2 * -np.expm1(-2 * t / tau)
+        assert np.var(end) == pytest.approx(var, rel=4 * (2 / 600) ** 0.5)
+        rho = np.corrcoef(end, mid)[0, 1]
+        expect = np.exp(-10.0 / tau) * np.sqrt(-np.expm1(-2 * (t - 10) / tau) / -np.expm1(-2 * t / tau))
+        assert rho == pytest.approx(expect, abs=4 * (1 - expect**2) / 600**0.5 + 1e-3)
+
+
+def test_imu_yaw_drifts_by_the_integrated_gyro_bias():
+    """A still vehicle: the IMU's yaw error is δψ + b_c t exactly (constant bias only, no
+    noise); with a random-walk gyro bias (τ = 1e6 s) the spread of the yaw error at T = 60 s
+    across 600 runs is σ_b² T³/3 (continuous-time value; the Δt = 0.01 s discretisation
+    changes it by < 0.1 %), and white gyro noise alone gives σ_n² Δt T."""
+    truth = still_truth(60.0)
+    p = IMU_QUIET.model_copy(update=dict(gyro_bias_mean_radps=1e-3, gyro_bias_sigma_radps=1e-4,
+                                         yaw_offset_sigma_rad=0.02))  # fmt: skip
+    imu, bias = simulate_imu(truth, p, (0.0, 0.0), np.random.default_rng(5), step_hz=STEP_HZ)
+    np.testing.assert_allclose(imu.yaw_rad, bias.yaw_offset_rad + bias.gyro_radps[2] * imu.t_s, atol=1e-12)
+    assert bias.yaw_offset_rad != 0.0
+    T = imu.t_s[-1]
+    for upd, var in (
+        (dict(gyro_dynamic_bias_sigma_radps_rts=1e-4, gyro_dynamic_bias_tau_s=1e6), 1e-4**2 * T**3 / 3),
+        (dict(gyro_noise_sigma_radps=2e-3), 2e-3**2 * 0.01 * T),
+    ):
+        q = IMU_QUIET.model_copy(update=upd)
+        ends = [simulate_imu(truth, q, (0.0, 0.0), np.random.default_rng(s), step_hz=STEP_HZ)[0].yaw_rad[-1]
+                for s in range(600)]  # fmt: skip
+        assert np.var(ends) == pytest.approx(var, rel=4 * (2 / 600) ** 0.5)
 
 
 def test_imu_same_seed_same_output():
@@ -198,11 +258,12 @@ def test_imu_same_seed_same_output():
 
 def test_imu_yaw_wraps_near_pi():
     truth = still_truth(50.0, yaw=math.pi - 0.001)
-    imu, _ = simulate_imu(truth, ImuSensor(), (0.0, 0.0), np.random.default_rng(3), step_hz=STEP_HZ)
+    imu, bias = simulate_imu(truth, IMU_WHITE, (0.0, 0.0), np.random.default_rng(3), step_hz=STEP_HZ)
     assert np.all((imu.yaw_rad > -math.pi) & (imu.yaw_rad <= math.pi))
     assert np.any(imu.yaw_rad < 0)  # some samples wrapped to just above −π
-    err = wrap_angles(imu.yaw_rad - truth.yaw_rad[0])
-    assert err.std() == pytest.approx(0.01, rel=0.1)
+    err = wrap_angles(imu.yaw_rad - truth.yaw_rad[0] - bias.yaw_error_rad)
+    np.testing.assert_allclose(err, 0.0, atol=1e-12)
+    assert np.std(bias.yaw_error_rad) > 0.5 * IMU_WHITE.yaw_noise_sigma_rad
 
 
 # ------------------------------------------------------------------------------------------- flow
@@ -289,24 +350,24 @@ def test_flow_floor_zones():
     poor = FloorZone(x_min=-1.5, y_min=-0.5, x_max=-0.5, y_max=0.5, quality=10)
     good = FloorZone(x_min=-2.0, y_min=-0.2, x_max=-0.8, y_max=0.2, quality=120)
     centre = FloorZone(x_min=-0.2, y_min=-0.2, x_max=0.2, y_max=0.2, quality=5)
-    f = _flow(truth, FlowSensor(zones=[poor]), d=(0.0, 1.0))
+    f = _flow(truth, _fs(zones=[poor]), d=(0.0, 1.0))
     np.testing.assert_array_equal(f.quality, 0)
     np.testing.assert_array_equal(f.integrated_x_rad, 0.0)
     np.testing.assert_array_equal(f.integrated_y_rad, 0.0)
     assert np.all(f.distance_m > 0)
-    f = _flow(truth, FlowSensor(zones=[poor, good]), d=(0.0, 1.0))
+    f = _flow(truth, _fs(zones=[poor, good]), d=(0.0, 1.0))
     np.testing.assert_array_equal(f.quality, 120)
     assert np.all(f.integrated_x_rad != 0.0)
-    f = _flow(truth, FlowSensor(zones=[good, poor]), d=(0.0, 1.0))
+    f = _flow(truth, _fs(zones=[good, poor]), d=(0.0, 1.0))
     np.testing.assert_array_equal(f.quality, 0)
-    f = _flow(truth, FlowSensor(zones=[centre], floor_quality=180), d=(0.0, 1.0))
+    f = _flow(truth, _fs(zones=[centre], floor_quality=180), d=(0.0, 1.0))
     np.testing.assert_array_equal(f.quality, 180)
 
 
 def test_flow_noise_std():
     """Still, quality 100: σ_eff = 1e-3·255/100 = 2.55e-3 rad on both flows; distance σ 2 mm;
     board gyro σ = 2e-4 rad/s · 0.05 s = 1e-5 rad (20 000 intervals, within 3 %)."""
-    p = FlowSensor(floor_quality=100)
+    p = _fs(floor_quality=100)
     f = simulate_flow(still_truth(1000.0), p, (0.0, 1.0), 0.5, np.random.default_rng(0), step_hz=STEP_HZ)
     assert f.integrated_x_rad.std() == pytest.approx(2.55e-3, rel=0.03)
     assert f.integrated_y_rad.std() == pytest.approx(2.55e-3, rel=0.03)
@@ -318,12 +379,60 @@ def test_flow_noise_std():
 
 def test_flow_draws_do_not_depend_on_floor():
     truth = line_truth(1.0, 0.0, 5.0)
-    a = _flow(truth, FlowSensor(floor_quality=255), seed=5)
-    b = _flow(truth, FlowSensor(floor_quality=51), seed=5)
+    a = _flow(truth, _fs(floor_quality=255), seed=5)
+    b = _flow(truth, _fs(floor_quality=51, outlier_probability=0.0), seed=5)
     np.testing.assert_allclose(a.integrated_x_rad * 255 / 51, b.integrated_x_rad, rtol=1e-12)
     np.testing.assert_array_equal(a.distance_m, b.distance_m)
-    c = _flow(truth, FlowSensor(floor_quality=255), seed=5)
+    c = _flow(truth, _fs(floor_quality=255), seed=5)
     _assert_same(a, c)
+
+
+def test_flow_outliers_on_poor_floor():
+    """Still vehicle, no white noise, quality 75 exactly: a frame's flow is nonzero only if it is
+    an outlier. p_out = 0.3·(100 − 75)/(100 − 50) = 0.15 (binomial 4σ band over 4000 frames);
+    outlier flows have σ = 0.5 m/s · Δt / h = 0.5·0.05/0.5 = 0.05 rad (4 SE of a std). At
+    quality 100 (the threshold) there are none."""
+    truth = still_truth(200.0)
+    f = _flow(truth, _fs(floor_quality=75, noise_sigma_rad=0.0), seed=3)
+    n = len(f)
+    assert n == 4000
+    out = f.integrated_x_rad != 0.0
+    np.testing.assert_array_equal(out, f.integrated_y_rad != 0.0)
+    assert abs(out.mean() - 0.15) < 4 * (0.15 * 0.85 / n) ** 0.5
+    vals = np.concatenate([f.integrated_x_rad[out], f.integrated_y_rad[out]])
+    assert vals.std() == pytest.approx(0.05, rel=4 / (2 * vals.size) ** 0.5)
+    np.testing.assert_array_equal(f.quality, 75)
+    g = _flow(truth, _fs(floor_quality=100, noise_sigma_rad=0.0), seed=3)
+    np.testing.assert_array_equal(g.integrated_x_rad, 0.0)
+
+
+def test_flow_failed_frames_zero_or_missing_and_message_loss():
+    """A dark zone (quality 20 < 50) under the camera for x ∈ [1, 2] m of a 1 m/s line along x
+    (camera at the centre): "zero" keeps those frames with quality 0 and zero flow, "none" drops
+    them (20 of the 100 frames have their end stamp at x ∈ [1, 2]: t ∈ [1, 2] s → 21 stamps
+    t = 1.00, 1.05, …, 2.00); random loss p = 0.2 drops 20 % of frames (4σ binomial)."""
+    truth = line_truth(1.0, 0.0, 5.0)
+    dark = FloorZone(x_min=1.0, y_min=-1.0, x_max=2.0, y_max=1.0, quality=20)
+    f = _flow(truth, _fs(zones=[dark]), seed=1)
+    failed = (f.t_s >= 1.0 - 1e-9) & (f.t_s <= 2.0 + 1e-9)
+    assert len(f) == 100 and failed.sum() == 21
+    np.testing.assert_array_equal(f.quality[failed], 0)
+    np.testing.assert_array_equal(f.integrated_y_rad[failed], 0.0)
+    assert np.all(f.quality[~failed] == 200)
+    g = _flow(truth, _fs(zones=[dark], failed_message="none"), seed=1)
+    np.testing.assert_allclose(g.t_s, f.t_s[~failed])
+    np.testing.assert_array_equal(g.integrated_y_rad, f.integrated_y_rad[~failed])
+    long = still_truth(500.0)
+    h = _flow(long, _fs(message_loss_probability=0.2), seed=2)
+    n = 10000
+    assert abs(len(h) / n - 0.8) < 4 * (0.16 / n) ** 0.5
+
+
+def test_flow_quality_jitter():
+    """Per-frame quality = round(q_f + σ_q z): std σ_q (+ rounding, 1/12 in variance) and mean q_f."""
+    f = _flow(still_truth(500.0), _fs(floor_quality=150, quality_sigma=12.0), seed=4)
+    assert f.quality.mean() == pytest.approx(150, abs=4 * 12 / len(f) ** 0.5)
+    assert f.quality.std() == pytest.approx((144 + 1 / 12) ** 0.5, rel=0.03)
 
 
 # -------------------------------------------------------------------------------------------- UWB

@@ -55,7 +55,9 @@ def test_streams_are_consistent_with_truth(scenario_a):
     assert np.median(ranges.range_m[hard] - dh) > 1.0
     # rates
     assert len(run.imu) == pytest.approx(truth.t_s[-1] * 100, abs=2)
-    assert len(run.flow) == pytest.approx(truth.t_s[-1] * 20, abs=2)
+    # flow frames are lost with message_loss_probability p (binomial, 4σ band)
+    n_flow, p = truth.t_s[-1] * 20, scenario_a.scenario.sensors.flow.message_loss_probability
+    assert abs(len(run.flow) - n_flow * (1 - p)) < 4 * (n_flow * p * (1 - p)) ** 0.5 + 2
 
 
 def test_simulate_cli_same_seed_same_bytes(tmp_path):

@@ -129,7 +129,16 @@ class ImuSensor(_Model):
     gyro_noise_sigma_radps: NonNegative = 2e-4
     gyro_bias_mean_radps: Finite = 7.5e-6
     gyro_bias_sigma_radps: NonNegative = 8e-7
-    yaw_noise_sigma_rad: NonNegative = 0.01
+    #: Gazebo's dynamic bias (first-order Gauss-Markov): driving σ_b [unit/√s] and correlation
+    #: time τ [s]. Not in the paper (Gazebo's default is off); defaults are a consumer MEMS's.
+    accel_dynamic_bias_sigma_mps2_rts: NonNegative = 1e-3
+    accel_dynamic_bias_tau_s: Positive = 1000.0
+    gyro_dynamic_bias_sigma_radps_rts: NonNegative = 1e-5
+    gyro_dynamic_bias_tau_s: Positive = 1000.0
+    #: per-run yaw alignment offset σ [rad] of the IMU's attitude output (it integrates the gyro)
+    yaw_offset_sigma_rad: NonNegative = 0.0175
+    #: white noise σ [rad] on the IMU's yaw output (Gazebo adds none)
+    yaw_noise_sigma_rad: NonNegative = 0.0
     gravity_mps2: Positive = 9.8
 
 
@@ -158,6 +167,12 @@ class FlowSensor(_Model):
     floor_quality: Annotated[int, Field(ge=0, le=255)] = 200
     fail_below_quality: Annotated[int, Field(ge=0, le=255)] = 50
     zones: list[FloorZone] = []
+    quality_sigma: NonNegative = 10.0  #: per-frame jitter σ of the reported quality
+    outlier_below_quality: Annotated[int, Field(ge=0, le=255)] = 100
+    outlier_probability: Annotated[float, Field(ge=0, le=1)] = 0.3  #: p_out at the failure threshold
+    outlier_sigma_mps: NonNegative = 0.5  #: σ of an outlier frame's velocity error per axis
+    message_loss_probability: Annotated[float, Field(ge=0, le=1)] = 0.01
+    failed_message: Literal["zero", "none"] = "zero"  #: failed frames: quality-0 message or none
 
 
 class Sensors(_Model):

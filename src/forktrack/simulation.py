@@ -21,7 +21,7 @@ from .errors import RouteError
 from .geometry import body_to_world
 from .scenario import LoadedScenario, Scenario
 from .scene import LinkTrace, Scene, build_scene, trace_links
-from .sensors import sample_indices, simulate_flow, simulate_imu, simulate_ranges
+from .sensors import ImuBias, sample_indices, simulate_flow, simulate_imu, simulate_ranges
 from .sensors.uwb import simulate_first_path
 from .streams import Anchors, FlowStream, ImuStream, RangeStream, Truth
 from .vehicle import Actuation, CommandLog, Limits, compile_route, read_command_log, simulate_truth
@@ -46,6 +46,8 @@ class SimulatedRun:
     #: (len(ranges),) first-path power [dBm] per range row (the NLOS classifier's feature; not a
     #: RangeStream column because the CSV / ROS formats fix those): simulate_first_path
     fp_dbm: np.ndarray | None = None
+    #: the IMU's drawn biases and yaw error of this run (truth; for diagnostics and filter tests)
+    imu_bias: ImuBias | None = None
 
 
 def scene_of(scn: Scenario) -> Scene:
@@ -263,7 +265,9 @@ def simulate_run(
     fp_dbm = simulate_first_path(
         ranges, anchors.anchor_id, rows.shape[0], _fp_curve(), rng["uwb_fp"], profile=profile
     )
-    imu, _bias = simulate_imu(truth, scn.sensors.imu, scn.vehicle.imu_lever_arm_m, rng["imu"], step_hz=step)
+    imu, imu_bias = simulate_imu(
+        truth, scn.sensors.imu, scn.vehicle.imu_lever_arm_m, rng["imu"], step_hz=step
+    )
     flow = simulate_flow(
         truth,
         scn.sensors.flow,
@@ -283,4 +287,5 @@ def simulate_run(
         links=links,
         profile=profile,
         fp_dbm=fp_dbm,
+        imu_bias=imu_bias,
     )

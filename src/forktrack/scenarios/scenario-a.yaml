@@ -28,6 +28,16 @@ anchors:
   - {id: 4, x: 4.0, y: 16.0, z: 3.0}
 vehicle:
   start: {x: 7.0, y: 7.0, yaw_deg: 0.0}
+sensors:
+  flow:
+    # Floor quality for the PX4Flow camera (1 m left of the centre): the hall's painted concrete
+    # (200) with a freshly sealed, glossy north-south strip (80: noisy, outlier-prone) that the
+    # route crosses five times, and a dark, featureless loading-dock patch (35: the camera loses
+    # track) under the camera while the forklift stops and turns north at the east side.
+    floor_quality: 200
+    zones:
+      - {x_min: 8.6, y_min: 7.5, x_max: 9.4, y_max: 14.5, quality: 80}    # glossy strip
+      - {x_min: 11.8, y_min: 9.0, x_max: 13.2, y_max: 12.0, quality: 35}  # dark dock area
 route:
   commands:
     - stop 1

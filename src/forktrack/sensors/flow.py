@@ -23,16 +23,27 @@ Gyro noise: the FlowSensor parameters have none, so the board gyro reuses Gazebo
 2e-4 rad/s (``gyro_noise_sigma_radps``) as the error of the interval's mean rate, i.e. σ = σ_g·Δt
 [rad] per integral.
 
-Floor quality: the quality at the sensor's world position at the interval's end stamp,
-p = centre + R(θ)ᵀ d: the last zone of ``params.zones`` containing p (edges inclusive), else
-``params.floor_quality``. Where the quality is below ``params.fail_below_quality`` (or is 0) the
-sensor fails as a PX4Flow does: it reports quality 0 and zero integrated flows; its gyro and sonar
-still report. Otherwise the flow noise grows on poorer floors:
+Floor quality and failures (a real PX4Flow on a real floor): the floor quality q_f at the
+sensor's world position at the interval's end stamp, p = centre + R(θ)ᵀ d, is the last zone of
+``params.zones`` containing p (edges inclusive), else ``params.floor_quality``. The reported
+quality jitters per frame, q = clip(round(q_f + σ_q z_q), 0, 255) with σ_q = ``quality_sigma``.
 
-    σ_eff = noise_sigma_rad · 255 / quality       [rad]   (σ_eff = noise_sigma_rad at quality 255)
+- **failure** (q < ``fail_below_quality`` or q = 0): the camera lost track. ``failed_message``
+  "zero" reports it as a PX4Flow does (quality 0, zero integrated flows; gyro and sonar still
+  report); "none" publishes no message for that frame;
+- **outliers** (``fail_below_quality`` ≤ q < ``outlier_below_quality``): block matching locks on
+  reflections or repeated texture; a frame is an outlier with probability
+  p_out(q) = ``outlier_probability`` · (q_o − q) / (q_o − q_fail) (linear from 0 at the threshold
+  q_o to ``outlier_probability`` at the failure threshold), and its flow then carries an extra
+  sensor-velocity error N(0, ``outlier_sigma_mps``²) per axis, i.e. Δt/h · that in rad;
+- **noise** grows on poorer floors: σ_eff = noise_sigma_rad · 255 / q [rad] (σ_eff =
+  noise_sigma_rad at quality 255);
+- **lost messages**: each frame is dropped (no message) with probability
+  ``message_loss_probability``, anywhere on the floor (serial / USB losses).
 
-All normals are drawn for every interval (failed or not) in one (K, 6) block, so the stream of
-draws does not depend on the floor.
+Draws: one (K, 6) block of normals for every interval (failed or not), then the quality jitter
+(K,), two uniforms (K, 2) for outlier and loss decisions and the outlier normals (K, 2); the
+stream of draws does not depend on the floor or the parameters.
 """
 
 from __future__ import annotations
@@ -114,18 +125,24 @@ def simulate_flow(
     k = ends.shape[0]
     dt = s / step_hz
     z = rng.standard_normal((k, 6))
+    z_q = rng.standard_normal(k)
+    u = rng.random((k, 2))
+    z_out = rng.standard_normal((k, 2))
     int_ux, int_uy, int_w = _integrals(truth, lever_arm_m, ends, s)
 
     th = truth.yaw_rad[ends]
     ox, oy = body_to_world(np.full(k, lever_arm_m[0]), np.full(k, lever_arm_m[1]), th)
-    quality = floor_quality(truth.x_m[ends] + ox, truth.y_m[ends] + oy, params)
+    floor_q = floor_quality(truth.x_m[ends] + ox, truth.y_m[ends] + oy, params)
+    quality = np.clip(np.rint(floor_q + params.quality_sigma * z_q), 0, MAX_QUALITY).astype(np.int64)
     failed = (quality < params.fail_below_quality) | (quality <= 0)
+    outlier = ~failed & (u[:, 0] < outlier_probability(quality, params))
     sigma_eff = params.noise_sigma_rad * MAX_QUALITY / np.maximum(quality, 1)
-    flow_x = np.where(failed, 0.0, -int_uy / height_m + sigma_eff * z[:, 0])
-    flow_y = np.where(failed, 0.0, int_ux / height_m + sigma_eff * z[:, 1])
+    out_rad = np.where(outlier[:, None], params.outlier_sigma_mps * dt / height_m * z_out, 0.0)
+    flow_x = np.where(failed, 0.0, -int_uy / height_m + sigma_eff * z[:, 0] + out_rad[:, 0])
+    flow_y = np.where(failed, 0.0, int_ux / height_m + sigma_eff * z[:, 1] + out_rad[:, 1])
     sigma_gyro = gyro_noise_sigma_radps * dt
 
-    return FlowStream(
+    stream = FlowStream(
         t_s=truth.t_s[ends].astype(float),
         integration_time_s=np.full(k, dt),
         integrated_x_rad=flow_x,
@@ -136,3 +153,16 @@ def simulate_flow(
         distance_m=height_m + params.distance_noise_sigma_m * z[:, 5],
         quality=np.where(failed, 0, quality).astype(np.int64),
     )
+    lost = u[:, 1] < params.message_loss_probability
+    if params.failed_message == "none":
+        lost |= failed
+    return stream.select(np.flatnonzero(~lost)) if lost.any() else stream
+
+
+def outlier_probability(quality: np.ndarray, params: FlowSensor) -> np.ndarray:
+    """p_out(q) = outlier_probability · (q_o − q) / (q_o − q_fail) for q_fail ≤ q < q_o, else 0."""
+    q_o, q_f = params.outlier_below_quality, params.fail_below_quality
+    if q_o <= q_f:
+        return np.zeros(np.shape(quality))
+    ramp = np.clip((q_o - np.asarray(quality, float)) / (q_o - q_f), 0.0, 1.0)
+    return np.where(np.asarray(quality) < q_o, params.outlier_probability * ramp, 0.0)
