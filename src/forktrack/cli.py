@@ -242,6 +242,57 @@ def paper_cmd(
     typer.echo(f"wrote {out}/report.md, summary.json, runs.csv and figures in {wall:.1f} s")
 
 
+# --- tune: locator parameters by Bayesian optimisation on tuning seeds only (issue 11) ----------
+def _seed_list(text: str) -> list[int]:
+    """``1,2,5-8`` → [1, 2, 5, 6, 7, 8]; anything else is a one-line error."""
+    out: list[int] = []
+    try:
+        for part in (p.strip() for p in text.split(",") if p.strip()):
+            lo, _, hi = part.partition("-")
+            out.extend(range(int(lo), int(hi or lo) + 1))
+    except ValueError:
+        raise ForktrackError(f"expected seeds like 1,2,5-8, got {text!r}", field="--seeds") from None
+    if not out or min(out) < 0:
+        raise ForktrackError(f"expected non-negative seeds like 1,2,5-8, got {text!r}", field="--seeds")
+    return list(dict.fromkeys(out))
+
+
+@app.command("tune")
+def tune_cmd(
+    scenarios: Annotated[list[str], typer.Argument(help="Scenario files or built-in names.")],
+    out: Annotated[Path, typer.Option("--out", help="locator: YAML to write (and <out>.json).")],
+    configs: Annotated[
+        str, typer.Option("--configs", help="Comma-separated configurations.")
+    ] = "uwb+imu+flow",
+    trials: Annotated[int, typer.Option("--trials", min=1, help="Optimisation trials.")] = 40,
+    seeds: Annotated[str, typer.Option("--seeds", help="Tuning root seeds, e.g. 1-4.")] = "1-4",
+    runs: Annotated[int, typer.Option("--runs", min=1, help="Replays per tuning seed.")] = 1,
+    holdout_seed: Annotated[int, typer.Option("--holdout-seed", min=0, help="Held-out root seed.")] = 2019,
+    holdout_runs: Annotated[int, typer.Option("--holdout-runs", min=1, help="Held-out replays.")] = 10,
+    sampler_seed: Annotated[int, typer.Option("--sampler-seed", min=0, help="Seed of the TPE sampler.")] = 0,
+    params: Annotated[
+        str | None, typer.Option("--params", help="Comma-separated fields to tune (default: all).")
+    ] = None,
+) -> None:
+    """Choose locator noise / robust parameters (optuna TPE) on seeds disjoint from the reporting ones."""
+    from .commands.tune import tune, write_tune_outputs
+
+    res = tune(
+        scenarios, configs=_configs(configs), trials=trials, seeds=_seed_list(seeds), runs=runs,
+        holdout_seed=holdout_seed, holdout_runs=holdout_runs, sampler_seed=sampler_seed,
+        params=_configs(params) if params else None,
+        progress=lambda i, n, v: typer.echo(f"trial {i}/{n}: MAE {v:.4f} m", err=True),
+    )  # fmt: skip
+    report = write_tune_outputs(res, out)
+    typer.echo(f"tuning MAE {res.tuning_score_m:.4f} m (defaults {res.default_tuning_score_m:.4f} m)")
+    typer.echo(f"held-out seed {holdout_seed} x {holdout_runs}: {res.holdout_score_m:.4f} m "
+               f"(defaults {res.default_holdout_score_m:.4f} m)")  # fmt: skip
+    for name, row in res.holdout_table.items():
+        for c, v in row.items():
+            typer.echo(f"  {name} {c}: {v:.4f} m (defaults {res.default_holdout_table[name][c]:.4f} m)")
+    typer.echo(f"wrote {out} and {report}")
+
+
 # --- channel: learn channel profiles from measurements, validate them (issue 5) -----------------
 channel_app = typer.Typer(
     help="Learn UWB channel profiles from measurements and validate profiles against them.",
