@@ -201,59 +201,72 @@ def test_imu_bias_draw_statistics_over_runs():
         assert abs(np.abs(b).std(ddof=1) - sigma) < 4 * sigma / (2 * n) ** 0.5
 
 
-def test_imu_dynamic_bias_variance_matches_gauss_markov():
-    """Dynamic bias only, 600 seeds × 60 s: Var b_d(t) = σ_b² (τ/2)(1 − e^{−2t/τ}) at t = 60 s
-    (τ = 20 s, so the process is well into its stationary regime, and τ = 1e6 s ≈ random walk
-    σ_b² t), and the lag-Δ autocorrelation e^{−Δ/τ}; 600 samples give a relative SE of the
-    variance of √(2/600) ≈ 6 %, checked to 4 SE."""
-    truth = still_truth(60.0)
-    for tau in (20.0, 1e6):
-        p = IMU_QUIET.model_copy(update=dict(accel_dynamic_bias_sigma_mps2_rts=2e-3,
-                                             accel_dynamic_bias_tau_s=tau))  # fmt: skip
-        end, mid = [], []
-        for seed in range(600):
-            imu, bias = simulate_imu(truth, p, (0.0, 0.0), np.random.default_rng(seed), step_hz=STEP_HZ)
-            np.testing.assert_allclose(imu.ax_mps2, bias.accel_dynamic_mps2[:, 0], atol=1e-15)
-            end.append(imu.ax_mps2[-1])
-            mid.append(imu.ax_mps2[-1001])  # 10 s earlier
-        t = imu.t_s[-1]
+def test_imu_dynamic_bias_is_the_gauss_markov_process():
+    """simulate_imu's accelerometer residual is exactly the dynamic bias it returns (no other
+    noise); that bias is :func:`gauss_markov` of the draws in the documented order; and
+    gauss_markov is the recursion b_k = φ b_{k−1} + σ_d z_k, b_0 = 0, written out by hand."""
+    from forktrack.sensors.imu import gauss_markov
+
+    truth = still_truth(20.0)
+    p = IMU_QUIET.model_copy(
+        update=dict(accel_dynamic_bias_sigma_mps2_rts=2e-3, accel_dynamic_bias_tau_s=20.0)
+    )
+    imu, bias = simulate_imu(truth, p, (0.0, 0.0), np.random.default_rng(4), step_hz=STEP_HZ)
+    np.testing.assert_allclose(imu.ax_mps2, bias.accel_dynamic_mps2[:, 0], atol=1e-15)
+    rng, k = np.random.default_rng(4), len(imu)
+    rng.standard_normal(3), rng.random(3), rng.standard_normal(3), rng.random(3)  # biases, flips
+    rng.standard_normal((k, 3)), rng.standard_normal((k, 3)), rng.standard_normal(k)  # white
+    expect = gauss_markov(rng.standard_normal((k, 3)), 2e-3, 20.0, 0.01)
+    np.testing.assert_array_equal(bias.accel_dynamic_mps2, expect)
+    z = np.random.default_rng(2).standard_normal((5, 1))
+    phi, sd = np.exp(-0.01 / 20.0), 2e-3 * np.sqrt(10.0 * -np.expm1(-0.001))
+    by_hand = [0.0]
+    for j in range(1, 5):
+        by_hand.append(phi * by_hand[-1] + sd * z[j, 0])
+    np.testing.assert_allclose(gauss_markov(z, 2e-3, 20.0, 0.01)[:, 0], by_hand, rtol=1e-12)
+
+
+def test_gauss_markov_variance_and_correlation():
+    """2000 independent series × 30 s at 100 Hz: Var b(t) = σ_b² (τ/2)(1 − e^{−2t/τ}) at t = 30 s
+    for τ = 5 s (stationary regime) and τ = 1e6 s (≈ random walk σ_b² t); the correlation with
+    b(t − 10 s) is e^{−10/τ} √(Var b(t−10) / Var b(t)). 2000 samples: variance SE √(2/2000) ≈ 3.2 %,
+    checked to 4 SE."""
+    from forktrack.sensors.imu import gauss_markov
+
+    n, dt = 2000, 0.01
+    z = np.random.default_rng(9).standard_normal((3001, n))
+    t = 3000 * dt
+    for tau in (5.0, 1e6):
+        b = gauss_markov(z, 2e-3, tau, dt)
         var = 2e-3**2 * tau / 2 * -np.expm1(-2 * t / tau)
-        assert np.var(end) == pytest.approx(var, rel=4 * (2 / 600) ** 0.5)
-        rho = np.corrcoef(end, mid)[0, 1]
+        assert np.var(b[-1]) == pytest.approx(var, rel=4 * (2 / n) ** 0.5)
+        rho = np.corrcoef(b[-1], b[-1001])[0, 1]
         expect = np.exp(-10.0 / tau) * np.sqrt(-np.expm1(-2 * (t - 10) / tau) / -np.expm1(-2 * t / tau))
-        assert rho == pytest.approx(expect, abs=4 * (1 - expect**2) / 600**0.5 + 1e-3)
+        assert rho == pytest.approx(expect, abs=4 * (1 - expect**2) / n**0.5 + 1e-3)
 
 
 def test_imu_yaw_drifts_by_the_integrated_gyro_bias():
-    """A still vehicle: the IMU's yaw error is δψ + b_c t exactly (constant bias only, no
-    noise); with a random-walk gyro bias (τ = 1e6 s) the spread of the yaw error at T = 60 s
-    across 600 runs is σ_b² T³/3 (continuous-time value; the Δt = 0.01 s discretisation
-    changes it by < 0.1 %), and white gyro noise alone gives σ_n² Δt T."""
+    """A still vehicle: the IMU's yaw error is δψ + b_c t exactly (constant bias only, no noise),
+    and in general δψ + Δt Σ_{j<k} e_j of the gyro-z error. Spread over 2000 series at T = 30 s: a
+    random-walk gyro bias (τ = 1e6 s) gives σ_b² T³/3 (continuous-time value; the Δt = 0.01 s
+    discretisation changes it by < 0.1 %), white gyro noise alone σ_n² Δt T (4 SE of a variance)."""
+    from forktrack.sensors.imu import gauss_markov, integrated_yaw_error
+
     truth = still_truth(60.0)
     p = IMU_QUIET.model_copy(update=dict(gyro_bias_mean_radps=1e-3, gyro_bias_sigma_radps=1e-4,
                                          yaw_offset_sigma_rad=0.02))  # fmt: skip
     imu, bias = simulate_imu(truth, p, (0.0, 0.0), np.random.default_rng(5), step_hz=STEP_HZ)
     np.testing.assert_allclose(imu.yaw_rad, bias.yaw_offset_rad + bias.gyro_radps[2] * imu.t_s, atol=1e-12)
     assert bias.yaw_offset_rad != 0.0
-    T = imu.t_s[-1]
-    for upd, var in (
-        (dict(gyro_dynamic_bias_sigma_radps_rts=1e-4, gyro_dynamic_bias_tau_s=1e6), 1e-4**2 * T**3 / 3),
-        (dict(gyro_noise_sigma_radps=2e-3), 2e-3**2 * 0.01 * T),
-    ):
-        q = IMU_QUIET.model_copy(update=upd)
-        ends = [simulate_imu(truth, q, (0.0, 0.0), np.random.default_rng(s), step_hz=STEP_HZ)[0].yaw_rad[-1]
-                for s in range(600)]  # fmt: skip
-        assert np.var(ends) == pytest.approx(var, rel=4 * (2 / 600) ** 0.5)
-
-
-def test_imu_same_seed_same_output():
-    truth = circle_truth(3.0, 0.4, 5.0)
-    a, ba = simulate_imu(truth, ImuSensor(), (0.1, 0.2), np.random.default_rng(42), step_hz=STEP_HZ)
-    b, bb = simulate_imu(truth, ImuSensor(), (0.1, 0.2), np.random.default_rng(42), step_hz=STEP_HZ)
-    c, _ = simulate_imu(truth, ImuSensor(), (0.1, 0.2), np.random.default_rng(43), step_hz=STEP_HZ)
-    _assert_same(a, b)
-    np.testing.assert_array_equal(ba.accel_mps2, bb.accel_mps2)
-    assert not np.array_equal(a.ax_mps2, c.ax_mps2)
+    q = IMU_QUIET.model_copy(update=dict(gyro_dynamic_bias_sigma_radps_rts=1e-4, gyro_noise_sigma_radps=2e-3))
+    imu, bias = simulate_imu(truth, q, (0.0, 0.0), np.random.default_rng(6), step_hz=STEP_HZ)
+    np.testing.assert_allclose(imu.yaw_rad, integrated_yaw_error(imu.wz_radps, 0.01), atol=1e-12)
+    n, T = 2000, 30.0
+    z = np.random.default_rng(8).standard_normal((3001, n))
+    walk = integrated_yaw_error(gauss_markov(z, 1e-4, 1e6, 0.01), 0.01)[-1]
+    assert np.var(walk) == pytest.approx(1e-4**2 * T**3 / 3, rel=4 * (2 / n) ** 0.5)
+    white = integrated_yaw_error(2e-3 * z, 0.01)[-1]
+    assert np.var(white) == pytest.approx(2e-3**2 * 0.01 * T, rel=4 * (2 / n) ** 0.5)
 
 
 def test_imu_yaw_wraps_near_pi():

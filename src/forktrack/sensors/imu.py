@@ -91,7 +91,8 @@ def gauss_markov(z: np.ndarray, sigma_b: float, tau_s: float, dt_s: float) -> np
     else:
         phi = float(np.exp(-dt_s / tau_s))
         sigma_d = sigma_b * float(np.sqrt(-0.5 * tau_s * np.expm1(-2.0 * dt_s / tau_s)))
-    out[1:] = lfilter([1.0], [1.0, -phi], sigma_d * z[1:], axis=0)
+    drive = np.ascontiguousarray(np.moveaxis(sigma_d * z[1:], 0, -1))  # filter along a contiguous axis
+    out[1:] = np.moveaxis(lfilter([1.0], [1.0, -phi], drive, axis=-1), -1, 0)
     return out
 
 
@@ -110,9 +111,10 @@ def true_specific_force(truth: Truth, idx: np.ndarray, lever_arm_m: tuple[float,
 
 
 def integrated_yaw_error(gyro_z_error_radps: np.ndarray, dt_s: float) -> np.ndarray:
-    """Δt Σ_{j<k} e_j: the attitude filter's yaw error from integrating the gyro-z error (K,)."""
+    """Δt Σ_{j<k} e_j along axis 0: the attitude filter's yaw error from integrating the gyro-z
+    error (K,) (or (K, n) for n independent series)."""
     out = np.zeros_like(gyro_z_error_radps, dtype=float)
-    np.cumsum(gyro_z_error_radps[:-1] * dt_s, out=out[1:])
+    np.cumsum(gyro_z_error_radps[:-1] * dt_s, axis=0, out=out[1:])
     return out
 
 
