@@ -47,6 +47,8 @@ def test_search_space_follows_the_dataclasses():
     rob = {f.name for f in dataclasses.fields(RobustConfig)}
     assert all((n[7:] in rob) if n.startswith("robust.") else (n in top) for n in names)
     assert not any(p.robust_only for p in search_space(None, robust=False))
+    uwb_only = {p.name for p in search_space(None, robust=False, sensors=frozenset({"uwb"}))}
+    assert uwb_only == {"range_sigma_m", "jerk_sigma"}
     with pytest.raises(ForktrackError, match="unknown parameter"):
         search_space(["no_such_sigma"], robust=False)
 

@@ -64,17 +64,18 @@ class Param:
     low: float
     high: float
     robust_only: bool = False
+    sensor: str = "uwb"  #: tuned only when a configuration uses this sensor
 
 
 SEARCH_SPACE: tuple[Param, ...] = (
     Param("range_sigma_m", "log", 0.03, 0.5),
     Param("jerk_sigma", "log", 0.02, 2.0),
-    Param("imu_accel_sigma_mps2", "log", 0.02, 2.0),
-    Param("imu_yaw_sigma_rad", "log", 0.002, 0.3),
-    Param("imu_gyro_sigma_radps", "log", 2e-4, 0.05),
-    Param("flow_velocity_sigma_mps", "log", 0.005, 0.3),
-    Param("flow_yaw_rate_sigma_radps", "log", 1e-3, 0.2),
-    Param("flow_min_quality", "int", 1, 160),
+    Param("imu_accel_sigma_mps2", "log", 0.02, 2.0, sensor="imu"),
+    Param("imu_yaw_sigma_rad", "log", 0.002, 0.3, sensor="imu"),
+    Param("imu_gyro_sigma_radps", "log", 2e-4, 0.05, sensor="imu"),
+    Param("flow_velocity_sigma_mps", "log", 0.005, 0.3, sensor="flow"),
+    Param("flow_yaw_rate_sigma_radps", "log", 1e-3, 0.2, sensor="flow"),
+    Param("flow_min_quality", "int", 1, 160, sensor="flow"),
     Param("robust.huber_k", "float", 1.0, 4.0, robust_only=True),
     Param("robust.loo_probability", "prob", 1.0, 5.0, robust_only=True),
     Param("robust.gate_probability", "prob", 1.0, 5.0, robust_only=True),
@@ -86,12 +87,15 @@ def _field_names(cls) -> set[str]:
     return {f.name for f in dataclasses.fields(cls)}
 
 
-def search_space(names: Sequence[str] | None, robust: bool) -> tuple[Param, ...]:
-    """The tuned parameters: ``names`` (all of :data:`SEARCH_SPACE` if None; robust ones only when a
-    configuration has a robust strategy). Unknown names raise ``ForktrackError``."""
+def search_space(
+    names: Sequence[str] | None, robust: bool, sensors: frozenset[str] = frozenset({"uwb", "imu", "flow"})
+) -> tuple[Param, ...]:
+    """The tuned parameters: ``names``, or by default those of :data:`SEARCH_SPACE` that matter to
+    the configurations (robust ones when one has a robust strategy, IMU / flow ones when one uses
+    that sensor). Unknown names raise ``ForktrackError``."""
     table = {p.name: p for p in SEARCH_SPACE}
     if names is None:
-        chosen = [p for p in SEARCH_SPACE if robust or not p.robust_only]
+        chosen = [p for p in SEARCH_SPACE if (robust or not p.robust_only) and p.sensor in sensors]
     else:
         unknown = [n for n in names if n not in table]
         if unknown:
@@ -226,7 +230,9 @@ def tune(
     names = [ls.name for ls in loaded]
     reserved = {PAPER_SEED, holdout_seed, *(ls.scenario.campaign.seed for ls in loaded)}
     check_disjoint(seeds, runs, sorted(reserved), names)
-    space = search_space(params, robust=any(parse_config(c)[1] is not None for c in configs))
+    parsed = [parse_config(c) for c in configs]
+    used = frozenset().union(*(sensors for sensors, _ in parsed))
+    space = search_space(params, robust=any(strategy is not None for _, strategy in parsed), sensors=used)
     objective = lambda cfg: score(scenarios, configs, seeds, runs, cfg)[0]  # noqa: E731
     study = _run_study(space, trials, sampler_seed, objective, progress)
     best = study.best_trial.user_attrs["values"]
