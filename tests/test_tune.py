@@ -74,7 +74,8 @@ def test_tune_small_study_is_seeded_and_writes_a_locator_yaml(tmp_path):
     assert res.trials[0]["flow_min_quality"] == LocatorConfig().flow_min_quality
     assert res.tuning_score_m <= default
     assert res.tuning_score_m == min(t["score_m"] for t in res.trials)
-    assert tune(["scenario-b"], **kw).params == res.params
+    again = tune(["scenario-b"], **kw, workers=2)  # a process pool: same trials, same result
+    assert again.params == res.params and again.tuning_score_m == res.tuning_score_m
     out = tmp_path / "locator.yaml"
     report = write_tune_outputs(res, out)
     data = yaml.safe_load(out.read_text())

@@ -273,6 +273,7 @@ def tune_cmd(
     params: Annotated[
         str | None, typer.Option("--params", help="Comma-separated fields to tune (default: all).")
     ] = None,
+    workers: Annotated[int, typer.Option("--workers", min=1, help="Worker processes.")] = 1,
 ) -> None:
     """Choose locator noise / robust parameters (optuna TPE) on seeds disjoint from the reporting ones."""
     from .commands.tune import tune, write_tune_outputs
@@ -280,7 +281,7 @@ def tune_cmd(
     res = tune(
         scenarios, configs=_configs(configs), trials=trials, seeds=_seed_list(seeds), runs=runs,
         holdout_seed=holdout_seed, holdout_runs=holdout_runs, sampler_seed=sampler_seed,
-        params=_configs(params) if params else None,
+        params=_configs(params) if params else None, workers=workers,
         progress=lambda i, n, v: typer.echo(f"trial {i}/{n}: MAE {v:.4f} m", err=True),
     )  # fmt: skip
     report = write_tune_outputs(res, out)

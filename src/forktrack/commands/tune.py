@@ -29,6 +29,7 @@ import dataclasses
 import json
 import math
 from collections.abc import Callable, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -163,16 +164,23 @@ def replay_errors(scenario: str, seed: int, run: int, config: str, cfg: LocatorC
 
 
 def score(
-    scenarios: Sequence[str], configs: Sequence[str], seeds: Sequence[int], runs: int, cfg: LocatorConfig
+    scenarios: Sequence[str],
+    configs: Sequence[str],
+    seeds: Sequence[int],
+    runs: int,
+    cfg: LocatorConfig,
+    pool: Executor | None = None,
 ) -> tuple[float, dict[str, dict[str, float]]]:
-    """(mean over scenario × config of the pooled MAE, {scenario: {config: MAE}})."""
+    """(mean over scenario × config of the pooled MAE, {scenario: {config: MAE}}); the replays run
+    in ``pool`` if given (results do not depend on it)."""
+    tasks = [(s, seed, r, c) for s in scenarios for c in configs for seed in seeds for r in range(runs)]
+    args = [list(col) for col in zip(*tasks, strict=True)] + [[cfg] * len(tasks)]
+    errs = list(pool.map(replay_errors, *args)) if pool is not None else list(map(replay_errors, *args))
     table: dict[str, dict[str, float]] = {}
-    for s in scenarios:
-        name = load_scenario(s).name
-        table[name] = {}
-        for c in configs:
-            errs = [replay_errors(s, seed, r, c, cfg) for seed in seeds for r in range(runs)]
-            table[name][c] = float(np.concatenate(errs).mean())
+    per_cell = len(seeds) * runs
+    for i, (s, _, _, c) in enumerate(tasks[::per_cell]):
+        cell = errs[i * per_cell : (i + 1) * per_cell]
+        table.setdefault(load_scenario(s).name, {})[c] = float(np.concatenate(cell).mean())
     return float(np.mean([v for row in table.values() for v in row.values()])), table
 
 
@@ -218,6 +226,7 @@ def tune(
     holdout_runs: int = 10,
     sampler_seed: int = 0,
     params: Sequence[str] | None = None,
+    workers: int = 1,
     progress: Callable[[int, int, float], None] | None = None,
 ) -> TuneResult:
     """Run the protocol of the module docstring and return the best parameters with both scores."""
@@ -233,12 +242,17 @@ def tune(
     parsed = [parse_config(c) for c in configs]
     used = frozenset().union(*(sensors for sensors, _ in parsed))
     space = search_space(params, robust=any(strategy is not None for _, strategy in parsed), sensors=used)
-    objective = lambda cfg: score(scenarios, configs, seeds, runs, cfg)[0]  # noqa: E731
-    study = _run_study(space, trials, sampler_seed, objective, progress)
-    best = study.best_trial.user_attrs["values"]
-    cfg = apply_params(LocatorConfig(), best)
-    hold, hold_table = score(scenarios, configs, [holdout_seed], holdout_runs, cfg)
-    dhold, dhold_table = score(scenarios, configs, [holdout_seed], holdout_runs, LocatorConfig())
+    pool = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
+    try:
+        objective = lambda cfg: score(scenarios, configs, seeds, runs, cfg, pool)[0]  # noqa: E731
+        study = _run_study(space, trials, sampler_seed, objective, progress)
+        best = study.best_trial.user_attrs["values"]
+        cfg = apply_params(LocatorConfig(), best)
+        hold, hold_table = score(scenarios, configs, [holdout_seed], holdout_runs, cfg, pool)
+        dhold, dhold_table = score(scenarios, configs, [holdout_seed], holdout_runs, LocatorConfig(), pool)
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     history = [{"number": t.number, "score_m": t.value, **t.user_attrs.get("values", {})}
                for t in study.trials]  # fmt: skip
     prov = dict(scenarios=names, configs=list(configs), trials=trials, tuning_seeds=list(seeds),
