@@ -264,7 +264,10 @@ def tune(
 
 def _run_study(space, trials: int, sampler_seed: int, objective_of_cfg, progress):
     """A seeded TPE study over ``space``; trial 0 is the current defaults."""
-    import optuna
+    try:
+        import optuna
+    except ImportError:
+        raise ForktrackError("forktrack tune needs optuna: install the 'fit' extra") from None
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(direction="minimize", sampler=optuna.samplers.TPESampler(seed=sampler_seed))
