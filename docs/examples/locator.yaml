@@ -17,6 +17,8 @@ imu_gyro_sigma_radps: 0.002      # σ of gyro z [rad/s]
 flow_velocity_sigma_mps: 0.02    # σ of the flow camera's mean body velocity [m/s]
 flow_yaw_rate_sigma_radps: 0.01  # σ of the flow sensor's yaw rate [rad/s]
 flow_min_quality: 1              # skip flow rows with quality below this (0..255)
+odom_speed_sigma_mps: 0.05       # σ of the wheel-odometry forward speed [m/s]
+odom_yaw_rate_sigma_radps: 0.02  # σ of the wheel-odometry yaw rate [rad/s]
 
 # --- vehicle geometry: normally taken from the scenario's vehicle section or the run's meta.json;
 # uncomment only to make the filter assume a different geometry ---
@@ -27,6 +29,10 @@ flow_min_quality: 1              # skip flow rows with quality below this (0..25
 init_velocity_sigma_mps: 2.0     # [m/s]
 init_accel_sigma_mps2: 1.0       # [m/s²]
 init_yaw_rate_sigma_radps: 0.5   # [rad/s]
+
+# --- common range offset b (only with --estimate-range-bias) ---
+range_bias_sigma_m: 0.3          # prior σ of b [m]
+range_bias_rw_density: 1.0e-4    # random-walk spectral density of b [m²/s]
 
 # --- iterated update (paper §5) ---
 max_iter: 50                     # iteration limit
