@@ -177,7 +177,10 @@ def test_locate_bag_out_carries_the_building_and_the_estimate_covariance(tmp_pat
     )
     assert main(["locate", str(src), "--config", "uwb", "--out", str(loc), "--bag-out", str(out)]) == 0
     _, msgs = read_building(out)
-    assert len(msgs[0][1].markers) == len(read_building(src)[1][0][1].markers) == 4  # scenario B: the hall
+    # scenario B: the hall's 4 walls and its 2 floor-quality zones (glossy strip, dark dock)
+    markers = msgs[0][1].markers
+    assert len(markers) == len(read_building(src)[1][0][1].markers) == 6
+    assert sorted(m.ns for m in markers) == ["floor_zones"] * 2 + ["walls"] * 4
     est = np.genfromtxt(loc / "estimate.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
     with AnyReader([out]) as reader:
         conns = [c for c in reader.connections if c.topic == "/gtec/kfpos"]
