@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import os
 import shutil
 import time
@@ -241,25 +242,80 @@ def test_slider_play_and_toggles_drive_the_view(driver, page):
     assert 0.2 < played < 3.0  # real time at 1x, give or take a loaded machine
 
 
+def test_error_plot_cursor_follows_the_time(driver, page):
+    open_page(driver, page)
+    js = "const r = document.getElementById('plot').getBoundingClientRect(); return [r.left, r.top, r.bottom]"
+    left, top, bottom = driver.execute_script(js)
+    box = driver.execute_script("return window.forktrackReplay.plotBox")
+    t0, t1 = driver.execute_script("return [window.forktrackReplay.t0, window.forktrackReplay.t1]")
+    for t in (5.0, 40.0, 70.0):
+        driver.execute_script(f"window.forktrackReplay.setTime({t})")
+        img = np.asarray(screenshot(driver))[int(top) + 1 : int(bottom) - 1]
+        cols = np.unique(np.argwhere(np.all(img == rgb("#d62728"), axis=2))[:, 1])
+        want = left + 1 + box["l"] + (t - t0) / (t1 - t0) * (box["r"] - box["l"])
+        assert len(cols) == 1 and abs(cols[0] + 0.5 - want) <= 1.0, (t, cols, want)
+
+
 def test_a_frame_costs_less_than_a_60_hz_refresh(driver, page):
     open_page(driver, page)
     ms = driver.execute_script("return window.forktrackReplay.benchmark(300)")
     assert ms < 1000 / 60
 
 
-def test_real_log_replay_has_grey_anchors_and_no_truth(driver, run_dir, tmp_path):
+@pytest.fixture(scope="module")
+def real_log(run_dir) -> tuple[Path, Path]:
+    """A locate output of the run's ranges as a real device logs them (no truth, no link classes)
+    and its replay (building from --scenario)."""
     r = read_columns(run_dir / "ranges.csv")
-    log = tmp_path / "ranges.csv"
+    log = run_dir.parent / "real-ranges.csv"
     rows = zip(r["t_s"], r["anchor_id"], r["range_m"], strict=True)
     log.write_text("t_s,anchor_id,range_m\n" + "".join(f"{t:.6f},{int(a)},{v:.6f}\n" for t, a, v in rows))
-    loc, out = tmp_path / "loc", tmp_path / "real.html"
+    loc, out = run_dir.parent / "loc", run_dir.parent / "real.html"
     args = ["--ranges", str(log), "--anchors", str(run_dir / "anchors.csv")]
     assert main(["locate", *args, "--tag-z", "1.5", "--config", "uwb", "--out", str(loc)]) == 0
     assert main(["replay", str(loc), *args, "--scenario", "scenario-a", "--out", str(out)]) == 0
-    open_page(driver, out)
+    return loc, out
+
+
+def test_real_log_replay_has_grey_anchors_and_no_truth(driver, run_dir, real_log):
+    open_page(driver, real_log[1])
     assert driver.get_log("browser") == []
     driver.execute_script("window.forktrackReplay.setTime(20)")
     img = screenshot(driver, "real-log")
     anchors = read_columns(run_dir / "anchors.csv")
     for x, y in zip(anchors["x_m"], anchors["y_m"], strict=True):
         assert img.getpixel(tuple(int(v) for v in map_pixel(driver, x, y))) == rgb("#9e9e9e")
+
+
+def test_covariance_ellipse_spans_the_estimates_sigmas(driver, real_log):
+    """An ellipse {d : dᵀ P⁻¹ d ≤ k²} has the axis-aligned half extents k·√Pxx and k·√Pyy whatever
+    its tilt; the pixels the estimate adds (shown minus hidden) must span them, P from estimate.csv."""
+    loc, page = real_log
+    est = read_columns(loc / "estimate.csv")
+    open_page(driver, page)
+    replay = "window.forktrackReplay"
+    for name in ("ranges", "trails"):
+        driver.execute_script(f"{replay}.setVisible('{name}', false)")
+    t0, scale = driver.execute_script(f"return [{replay}.t0, {replay}.transform.scale]")
+    left, top, right, bottom = map_rect(driver)
+    k = math.sqrt(5.991)
+    big = np.flatnonzero(np.sqrt(est["cov_xx_m2"]) > 0.3)  # ellipses of tens of pixels
+    for i in (big[0], big[len(big) // 2]):
+        frame = math.ceil((est["t_s"][i] - t0) * 25 - 1e-9)
+        t = t0 + frame / 25
+        j = np.searchsorted(est["t_s"], t + 1e-9, side="right") - 1  # the output held at that frame
+        driver.execute_script(f"{replay}.setTime({t})")
+        shown = np.asarray(screenshot(driver))[top:bottom, left:right].astype(int)
+        driver.execute_script(f"{replay}.setVisible('uwb', false)")
+        hidden = np.asarray(screenshot(driver))[top:bottom, left:right].astype(int)
+        driver.execute_script(f"{replay}.setVisible('uwb', true)")
+        ys, xs = np.nonzero(np.abs(shown - hidden).sum(axis=2) > 0)
+        half_w, half_h = (xs.max() - xs.min() + 1) / 2, (ys.max() - ys.min() + 1) / 2
+        want_w, want_h = (
+            k * math.sqrt(est["cov_xx_m2"][j]) * scale,
+            k * math.sqrt(est["cov_yy_m2"][j]) * scale,
+        )
+        assert abs(half_w - want_w) < 2.0 and abs(half_h - want_h) < 2.0, (t, half_w, want_w, half_h, want_h)
+        cx, cy = map_pixel(driver, est["x_m"][j], est["y_m"][j])
+        assert abs((xs.min() + xs.max() + 1) / 2 + left - cx) < 1.5
+        assert abs((ys.min() + ys.max() + 1) / 2 + top - cy) < 1.5

@@ -13,7 +13,7 @@
   const t1 = D.t0 + (D.frames - 1) / D.hz;
   const hasTruth = D.truth !== null;
   const state = { t: D.t0, playing: false, speed: 1, wall: null, rendered: 0 };
-  const show = { truth: hasTruth, ranges: D.cycles !== null };
+  const show = { truth: hasTruth, ranges: D.cycles !== null, trails: true };
   D.configs.forEach((c) => { show[c.name] = true; });
 
   // ---- world -> pixel (y up in the world, down on the canvas) ------------------------------
@@ -188,7 +188,7 @@
       const e = estimateAt(c, t);
       ctx.strokeStyle = c.colour; ctx.lineWidth = 1.5; ctx.beginPath();
       let pen = false;
-      for (let i = i0; i <= heldIndex(t); i++) {
+      for (let i = i0; show.trails && i <= heldIndex(t); i++) {
         if (c.x[i] === null) { pen = false; continue; }
         if (pen) ctx.lineTo(px(c.x[i] / 100), py(c.y[i] / 100)); else ctx.moveTo(px(c.x[i] / 100), py(c.y[i] / 100));
         pen = true;
@@ -216,7 +216,8 @@
     drawAnchors(mctx, k);
     pctx.drawImage(plotLayer, 0, 0, MAP_W, PLOT_H);
     pctx.strokeStyle = "#d62728"; pctx.lineWidth = 1;
-    pctx.beginPath(); pctx.moveTo(tx(t), plotBox.t); pctx.lineTo(tx(t), plotBox.b); pctx.stroke();
+    const cx = Math.round(tx(t)) + 0.5; // on a pixel centre: a crisp 1 px cursor
+    pctx.beginPath(); pctx.moveTo(cx, plotBox.t); pctx.lineTo(cx, plotBox.b); pctx.stroke();
     state.rendered += 1;
   }
 
@@ -240,6 +241,7 @@
   if (hasTruth) toggle("truth", "truth", D.truth_colour);
   for (const c of D.configs) toggle(c.name, c.name + (c.mae_m !== null ? " (MAE " + c.mae_m.toFixed(3) + " m)" : ""), c.colour);
   if (D.cycles !== null) toggle("ranges", "ranges (tick: measured floor range)", null);
+  toggle("trails", "trails (last " + TRAIL_S + " s)", null);
   const tbody = document.querySelector("#anchors tbody"), rows = D.anchors.map((a) => {
     const tr = document.createElement("tr");
     tr.innerHTML = "<td></td><td></td><td></td>"; tr.cells[0].textContent = a.id; tbody.appendChild(tr);
@@ -299,7 +301,7 @@
   drawMapLayer(); drawPlotLayer(); setTime(D.t0);
   // for scripted checks (the tests): the world -> CSS-pixel transform of the map canvas and control
   window.forktrackReplay = {
-    transform: T, t0: D.t0, t1: t1, setTime: setTime, setVisible: setVisible, setPlaying: setPlaying,
+    transform: T, plotBox: plotBox, t0: D.t0, t1: t1, setTime: setTime, setVisible: setVisible, setPlaying: setPlaying,
     time: () => state.t, rendered: () => state.rendered, worldToPixel: (x, y) => [px(x), py(y)], benchmark: benchmark,
     linkClasses: (t) => D.anchors.map((a, j) => linkOf(j, cycleAt(t))), ready: true,
   };
