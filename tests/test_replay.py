@@ -208,6 +208,29 @@ def test_bad_input_one_line_exit_2_nothing_written(run_a, tmp_path, capsys, args
     assert not out.exists() and list(tmp_path.glob(".out.html*")) == []
 
 
+@pytest.mark.parametrize(
+    "file, text, message",
+    [
+        ("summary.json", "{not json", "cannot read a campaign summary"),
+        ("summary.json", '{"scenarios": {}}', "not a forktrack campaign summary"),
+        ("locate.json", '{"updates": 3}', "not a forktrack locate result"),
+        ("estimate.csv", "t_s,x_m,y_m\n0,1,2\n", "column cov_xx_m2: missing required column"),
+        ("estimate.csv", "t_s,x_m,y_m,cov_xx_m2,cov_xy_m2,cov_yy_m2\n0,1,2,0.1,0,abc\n", "line 2: not a row"),
+    ],
+)
+def test_broken_campaign_or_locate_files_are_named(tmp_path, capsys, file, text, message):
+    d = tmp_path / "in"
+    d.mkdir()
+    if file != "summary.json":  # a locate output: both files, one of them broken
+        (d / "locate.json").write_text('{"config": "uwb"}')
+        (d / "estimate.csv").write_text("t_s,x_m,y_m,cov_xx_m2,cov_xy_m2,cov_yy_m2\n0,1,2,0.1,0,0.1\n")
+    (d / file).write_text(text)
+    out = tmp_path / "o.html"
+    assert main(["replay", str(d), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert file in err and message in err and len(err.splitlines()) == 1 and not out.exists()
+
+
 def test_out_that_is_a_directory_is_refused(run_a, tmp_path, capsys):
     assert main(["replay", str(run_a), "--out", str(tmp_path)]) == 2
     assert "is a directory" in capsys.readouterr().err

@@ -285,6 +285,11 @@ def test_real_log_replay_has_grey_anchors_and_no_truth(driver, run_dir, real_log
     anchors = read_columns(run_dir / "anchors.csv")
     for x, y in zip(anchors["x_m"], anchors["y_m"], strict=True):
         assert img.getpixel(tuple(int(v) for v in map_pixel(driver, x, y))) == rgb("#9e9e9e")
+    bare = run_dir.parent / "bare.html"  # the estimate alone: no anchors, ranges or building
+    assert main(["replay", str(real_log[0]), "--out", str(bare)]) == 0
+    open_page(driver, bare)
+    driver.execute_script("window.forktrackReplay.setTime(30)")
+    assert driver.get_log("browser") == []
 
 
 def test_covariance_ellipse_spans_the_estimates_sigmas(driver, real_log):

@@ -187,8 +187,12 @@ def _bounds(source: ReplaySource, truth_xy: np.ndarray | None, margin_m: float =
     pts = [] if source.anchors is None else [source.anchors.positions()[:, :2]]
     if source.floor is not None and len(source.floor.walls):
         pts += [p.reshape(-1, 2) for p in source.floor.polygons()]
-    else:
-        pts += [np.column_stack([tr.x_m, tr.y_m]) for tr in source.estimates]
+    else:  # the middle 99 % of each estimate: a diverged stretch must not shrink the view to a dot
+        for tr in source.estimates:
+            xy = np.column_stack([tr.x_m, tr.y_m])
+            xy = xy[np.all(np.isfinite(xy), axis=1)]
+            if len(xy):
+                pts.append(np.percentile(xy, [0.5, 99.5], axis=0))
         pts += [] if truth_xy is None else [truth_xy]
     allp = np.concatenate([np.asarray(p, float).reshape(-1, 2) for p in pts] + [np.zeros((0, 2))])
     allp = allp[np.all(np.isfinite(allp), axis=1)]
