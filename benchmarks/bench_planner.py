@@ -74,25 +74,29 @@ def bench_plan(path: Path, repeats: int = 3) -> None:
     site = site_of(scn)
     anchors = anchors_of(scn).positions()
     evaluate_layout(site, anchors, 2.0)  # warm numba's cache
-    times = []
+    times, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         lm = evaluate_layout(site, anchors, 0.25)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     n = lm.cells.n_los.shape[0]
     ny, nx = lm.grid.shape
     print(
         f"hall: {site.scene.n_faces} faces, {anchors.shape[0]} anchors, {ny} x {nx} cells ({n} free), "
         f"{n * anchors.shape[0] / 1e6:.2f} M links"
     )
-    print(f"plan maps at 0.25 m: best {min(times):.2f} s, median {np.median(times):.2f} s (target <= 5 s)")
+    print(
+        f"plan maps at 0.25 m: best {min(times):.2f} s wall, median {np.median(times):.2f} s; "
+        f"CPU {min(cpu):.2f} s (target <= 5 s)"
+    )
     t0 = time.perf_counter()
     from forktrack.commands.plan import plan_to_dir
 
     with tempfile.TemporaryDirectory() as tmp:
         plan_to_dir(str(path), Path(tmp), cell_m=0.25, route_runs=0)
     print(
-        "forktrack plan end to end (maps + npz + 9 figures, no route campaign): "
+        "forktrack plan end to end (maps + npz + 10 figures, no route campaign): "
         f"{time.perf_counter() - t0:.2f} s"
     )
 
@@ -102,9 +106,18 @@ def bench_place(path: Path) -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        place_to_file(str(path), Path(tmp) / "placed.yaml", anchors=24, mount="walls", validate_runs=2)
+        place_to_file(
+            str(path),
+            Path(tmp) / "placed.yaml",
+            anchors=24,
+            mount="walls",
+            area="floor",
+            cell_m=1.0,
+            validate_runs=2,
+        )
         print(
-            f"place --anchors 24 --mount walls on the hall: {time.perf_counter() - t0:.1f} s "
+            "place --anchors 24 --mount walls --area floor --cell 1 on the hall: "
+            f"{time.perf_counter() - t0:.1f} s "
             "(target <= 120 s)"
         )
 

@@ -457,7 +457,7 @@ def plan_cmd(
     )
     typer.echo(
         f"  CRLB p50/p95 over covered cells {crlb.get('covered_p50')} / {crlb.get('covered_p95')} m, "
-        f"with NLOS bias {tot.get('covered_p50')} / {tot.get('covered_p95')} m; "
+        f"with range bias {tot.get('covered_p50')} / {tot.get('covered_p95')} m; "
         f"maps in {doc['map_seconds']} s"
     )
     if "route" in doc:

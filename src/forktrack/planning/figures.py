@@ -3,7 +3,7 @@
 Every map is drawn with a *fixed*, stated colour scale (:data:`MAP_SCALES`: limits, unit,
 colormap), so the figures of two layouts compare by eye; values beyond the scale take the end
 colour (the colour bar shows an arrow), cells that are not covered (fewer than 3 anchors heard)
-are hatched grey, cells inside walls and racks are blank. Figures are built on
+are drawn grey, cells inside walls and racks are blank. Figures are built on
 :class:`matplotlib.figure.Figure` and saved with :func:`forktrack.report.figures.save_figure`
 (PNG + SVG, deterministic bytes).
 """
