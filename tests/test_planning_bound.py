@@ -20,11 +20,18 @@ def const_profile(
     n = 301
     ones = np.ones(n)
     return ChannelProfile(
-        name="const", grid_m=np.arange(n) * 0.1, offset_m=np.array([o * ones for o in offset]),
-        range_sigma_m=np.array([s * ones for s in sigma]), rss_mean_dbm=rss * np.ones((3, n)),
-        rss_sigma_db=np.ones((3, n)), min_power_dbm=min_power, max_range_m=30.0, interpolation="linear",
-        source="test", notes=(),
-    )  # fmt: skip
+        name="const",
+        grid_m=np.arange(n) * 0.1,
+        offset_m=np.array([o * ones for o in offset]),
+        range_sigma_m=np.array([s * ones for s in sigma]),
+        rss_mean_dbm=rss * np.ones((3, n)),
+        rss_sigma_db=np.ones((3, n)),
+        min_power_dbm=min_power,
+        max_range_m=30.0,
+        interpolation="linear",
+        source="test",
+        notes=(),
+    )
 
 
 def links_for(tag_xy, anchors_xy, classes, path=None) -> FloorLinks:
@@ -97,8 +104,9 @@ def test_kth_best_rss_and_out_links_ignored():
 
 
 def test_trace_in_range_equals_the_full_tracer():
-    scene = build_scene([(0, 0, 20, 0, 0.3, 5), (20, 0, 20, 12, 0.3, 5), (8, 2, 8, 9, 0.3, 3)],
-                        [(14, 6, 2, 1, 0.0, 2.5)])  # fmt: skip
+    scene = build_scene(
+        [(0, 0, 20, 0, 0.3, 5), (20, 0, 20, 12, 0.3, 5), (8, 2, 8, 9, 0.3, 3)], [(14, 6, 2, 1, 0.0, 2.5)]
+    )
     rng = np.random.default_rng(1)
     tags = np.column_stack([rng.uniform(0.5, 19.5, 400), rng.uniform(0.5, 11.5, 400), np.full(400, 1.5)])
     anchors = np.array([[1.0, 1.0, 3.0], [19.0, 11.0, 3.0], [10.0, 6.0, 2.8]])

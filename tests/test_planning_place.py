@@ -20,8 +20,13 @@ from forktrack.scene import build_scene
 
 def test_wall_candidates_sit_in_front_of_tall_enough_faces():
     # a 10 m x 8 m room (walls 3 m high) and one 2 m partition: at H = 2.5 m only the outer walls
-    walls = [(0, 0, 10, 0, 0.2, 3), (10, 0, 10, 8, 0.2, 3), (10, 8, 0, 8, 0.2, 3), (0, 8, 0, 0, 0.2, 3),
-             (5, 2, 5, 6, 0.1, 2)]  # fmt: skip
+    walls = [
+        (0, 0, 10, 0, 0.2, 3),
+        (10, 0, 10, 8, 0.2, 3),
+        (10, 8, 0, 8, 0.2, 3),
+        (0, 8, 0, 0, 0.2, 3),
+        (5, 2, 5, 6, 0.1, 2),
+    ]
     scene = build_scene(walls)
     pts = candidate_points("walls", scene, (0, 0, 10, 8), 2.5, 1.0)
     assert np.all(pts[:, 2] == 2.5)
@@ -128,3 +133,33 @@ def test_place_bad_input_one_line_exit_2_nothing_written(
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and needle in err
     assert not (tmp_path / "out").exists()
+
+
+def test_ceiling_grid_skips_points_above_obstacles_that_reach_it():
+    scene = build_scene(
+        [(0, 0, 4, 0, 0.2, 3), (4, 0, 4, 4, 0.2, 3), (4, 4, 0, 4, 0.2, 3), (0, 4, 0, 0, 0.2, 3)],
+        [(1.0, 1.0, 1.2, 1.2, 0.0, 3.0), (3.0, 3.0, 1.2, 1.2, 0.0, 2.0)],
+    )
+    pts = candidate_points("ceiling", scene, (0, 0, 4, 4), 2.5, 1.0)
+    xy = {tuple(p) for p in pts[:, :2]}
+    assert (0.5, 0.5) not in xy and (1.5, 1.5) not in xy  # the 3 m box reaches the 2.5 m ceiling
+    assert (2.5, 2.5) in xy and (3.5, 3.5) in xy  # above the 2 m box: free
+    assert len(xy) == 16 - 4 and np.all(pts[:, 2] == 2.5)
+
+
+def test_pillar_candidates_face_outwards():
+    scene = build_scene(
+        [(0, 0, 6, 0, 0.2, 4), (6, 0, 6, 6, 0.2, 4), (6, 6, 0, 6, 0.2, 4), (0, 6, 0, 0, 0.2, 4)],
+        [(3.0, 3.0, 0.4, 0.4, 0.0, 4.0)],
+    )
+    pts = candidate_points("pillars", scene, (0, 0, 6, 6), 3.0, 0.5)
+    r = np.abs(pts[:, :2] - 3.0).max(axis=1)
+    np.testing.assert_allclose(r, 0.2 + MOUNT_OFFSET_M)
+    assert pts.shape[0] == 4
+
+
+def test_plan_cli_prints_summary(tmp_path, capsys, scenario_dict, write_scenario):
+    path = write_scenario(scenario_dict)
+    assert main(["plan", str(path), "--out", str(tmp_path / "p"), "--cell", "1", "--runs", "0"]) == 0
+    out = capsys.readouterr().out
+    assert "cells of 1 m" in out and (tmp_path / "p" / "plan.json").exists()

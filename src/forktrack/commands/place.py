@@ -115,6 +115,41 @@ def _check_out(out: Path) -> Path:
     return out
 
 
+def _report(scn, req: PlacementRequest, pl: Placement, data: dict, out: Path) -> dict:
+    return {
+        "scenario": scn.name,
+        "output": out.name,
+        "request": req.__dict__ | {"height_m": pl.height_m},
+        "candidates": int(pl.candidates.shape[0]),
+        "evaluations": pl.evaluations,
+        "objective": {
+            "name": req.objective,
+            "area": req.area,
+            "original": round(pl.original_score, 6),
+            "greedy": round(pl.greedy_score, 6),
+            "proposed": round(pl.score, 6),
+            "original_parts": pl.original,
+            "proposed_parts": pl.after,
+        },
+        "anchors": data["anchors"],
+    }
+
+
+def _write_figures(scn, pl: Placement, data: dict, out: Path, before, after, fig_dir: Path) -> None:
+    """layout.png/svg and the original / proposed total-error and LOS-count maps."""
+    floor = floorplan_of(scn)
+    new_floor = floorplan_of(parse_scenario(data, out))
+    title = f"{scn.name}: proposed layout"
+    fig = make_layout_figure(floor, pl.candidates, before.anchors_xyz, after.anchors_xyz, pl.route_xy, title)
+    save_figure(fig, fig_dir / "layout")
+    for name in ("total_error", "anchors_los"):
+        label = name.replace("_", " ")
+        save_figure(make_map_figure(before, name, floor, f"original: {label}"), fig_dir / f"original_{name}")
+        save_figure(
+            make_map_figure(after, name, new_floor, f"proposed: {label}"), fig_dir / f"proposed_{name}"
+        )
+
+
 def place_to_file(
     scenario: str,
     out: Path,
@@ -134,56 +169,17 @@ def place_to_file(
     scn = loaded.scenario
     pl = place(loaded, req)
     data = placed_scenario(loaded, pl, out, f"{scn.name}-placed")
-    report = {
-        "scenario": scn.name,
-        "output": out.name,
-        "request": req.__dict__ | {"height_m": pl.height_m},
-        "candidates": int(pl.candidates.shape[0]),
-        "evaluations": pl.evaluations,
-        "objective": {
-            "name": req.objective,
-            "area": req.area,
-            "original": round(pl.original_score, 6),
-            "greedy": round(pl.greedy_score, 6),
-            "proposed": round(pl.score, 6),
-            "original_parts": pl.original,
-            "proposed_parts": pl.after,
-        },
-        "anchors": data["anchors"],
-    }
+    report = _report(scn, req, pl, data, out)
     site = site_of(scn)
     before = evaluate_layout(site, np.array([[a.x, a.y, a.z] for a in scn.anchors]), PLAN_CELL_M)
-    after_xyz = np.array([[a["x"], a["y"], a["z"]] for a in data["anchors"]])
-    after = evaluate_layout(site, after_xyz, PLAN_CELL_M)
+    after = evaluate_layout(site, np.array([[a["x"], a["y"], a["z"]] for a in data["anchors"]]), PLAN_CELL_M)
     report["maps"] = {"original": summarize_maps(site, before), "proposed": summarize_maps(site, after)}
     if validate_runs > 0:
         seed = scn.campaign.seed + 1 if validate_seed is None else validate_seed
         report["validation"] = validate(loaded, data, validate_runs, seed)
     stem = out.with_suffix("")
-    fig_dir = stem.parent / f"{stem.name}-figures"
     if figures:
-        floor = floorplan_of(scn)
-        new_floor = floorplan_of(parse_scenario(data, out))
-        save_figure(
-            make_layout_figure(
-                floor,
-                pl.candidates,
-                before.anchors_xyz,
-                after_xyz,
-                pl.route_xy,
-                f"{scn.name}: proposed layout",
-            ),
-            fig_dir / "layout",
-        )
-        for name in ("total_error", "anchors_los"):
-            save_figure(
-                make_map_figure(before, name, floor, f"original: {name.replace('_', ' ')}"),
-                fig_dir / f"original_{name}",
-            )
-            save_figure(
-                make_map_figure(after, name, new_floor, f"proposed: {name.replace('_', ' ')}"),
-                fig_dir / f"proposed_{name}",
-            )
+        _write_figures(scn, pl, data, out, before, after, stem.parent / f"{stem.name}-figures")
     header = f"# {scn.name} with anchors proposed by `forktrack place` (report: {stem.name}.report.md)\n"
     text = yaml.safe_dump(data, sort_keys=False, allow_unicode=True, default_flow_style=None, width=100)
     atomic_write_text(out, header + text)

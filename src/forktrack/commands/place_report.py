@@ -47,8 +47,23 @@ def report_markdown(rep: dict, fig_dir: str) -> str:
             f"{_m(s['maps']['crlb'].get('covered_p50'))} | "
             f"{_m(s['maps']['total_error'].get('covered_p95'))} |"
         )
-    v = rep.get("validation")
-    lines += ["", "## Validation by the filter", ""]
+    lines += _validation_lines(rep.get("validation"))
+    lines += ["", "## Anchors", "", "| id | x [m] | y [m] | z [m] |", "|---|---|---|---|"]
+    lines += [f"| {a['id']} | {a['x']:.3f} | {a['y']:.3f} | {a['z']:.3f} |" for a in rep["anchors"]]
+    lines += ["", "## Pictures", ""]
+    names = (
+        "layout",
+        "original_total_error",
+        "proposed_total_error",
+        "original_anchors_los",
+        "proposed_anchors_los",
+    )
+    lines += [f"![{name}]({fig_dir}/{name}.png)" for name in names]
+    return "\n".join(lines) + "\n"
+
+
+def _validation_lines(v: dict | None) -> list[str]:
+    lines = ["", "## Validation by the filter", ""]
     if v is None:
         lines.append("Not run (`--validate-runs 0`): the layout is not judged.")
     else:
@@ -69,15 +84,4 @@ def report_markdown(rep: dict, fig_dir: str) -> str:
             f"MAE ratio proposed / original: **{v['mae_ratio']:.3f}**; paired difference "
             f"{v['mae_difference_m']:+.3f} m, 95 % CI [{lo:+.3f}, {hi:+.3f}] m → **{v['verdict']}**.",
         ]
-    lines += ["", "## Anchors", "", "| id | x [m] | y [m] | z [m] |", "|---|---|---|---|"]
-    lines += [f"| {a['id']} | {a['x']:.3f} | {a['y']:.3f} | {a['z']:.3f} |" for a in rep["anchors"]]
-    lines += ["", "## Pictures", ""]
-    for name in (
-        "layout",
-        "original_total_error",
-        "proposed_total_error",
-        "original_anchors_los",
-        "proposed_anchors_los",
-    ):
-        lines.append(f"![{name}]({fig_dir}/{name}.png)")
-    return "\n".join(lines) + "\n"
+    return lines
