@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+import yaml
 
 from forktrack.cli import main
 from forktrack.commands.place import place_to_file
@@ -163,3 +164,21 @@ def test_plan_cli_prints_summary(tmp_path, capsys, scenario_dict, write_scenario
     assert main(["plan", str(path), "--out", str(tmp_path / "p"), "--cell", "1", "--runs", "0"]) == 0
     out = capsys.readouterr().out
     assert "cells of 1 m" in out and (tmp_path / "p" / "plan.json").exists()
+
+
+def test_placed_scenario_repoints_a_route_log(tmp_path, scenario_dict, write_scenario):
+    from forktrack.simulation import command_log
+    from forktrack.vehicle.routes import write_command_log
+
+    src = tmp_path / "site"
+    src.mkdir()
+    log = command_log(load_scenario(write_scenario(scenario_dict)))
+    write_command_log(log, src / "cmd.csv")
+    scenario_dict["route"] = {"log": "cmd.csv"}
+    path = src / "scn.yaml"
+    path.write_text(yaml.safe_dump(scenario_dict, sort_keys=False))
+    out = tmp_path / "elsewhere" / "deep" / "p.yaml"
+    place_to_file(str(path), out, add=1, mount="walls", height_m=2.5, validate_runs=1, figures=False)
+    placed = load_scenario(out)  # checks the route, so the log must resolve from the new place
+    assert placed.scenario.route.log == "../../site/cmd.csv"
+    assert len(placed.scenario.anchors) == 5

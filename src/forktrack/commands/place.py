@@ -59,9 +59,7 @@ def placed_scenario(loaded, pl: Placement, out: Path, name: str) -> dict:
     log = loaded.scenario.route.log
     if log is not None:
         target = loaded.resolve(log).resolve()
-        data["route"]["log"] = (
-            os.path.relpath(target, out.parent.resolve()) if out is not None else str(target)
-        )
+        data["route"]["log"] = os.path.relpath(target, out.parent.resolve())
     parse_scenario(data, out)  # must validate as a scenario
     return data
 
@@ -84,13 +82,12 @@ def _paired(orig: list[float], new: list[float]) -> dict:
 
 def validate(loaded, data: dict, runs: int, seed: int) -> dict:
     """Paired ``uwb`` campaigns of the original and the proposed layout (module docstring)."""
+    copy = dict(data, name=loaded.scenario.name)  # the same name: the same seed tree per replay
+    if loaded.scenario.route.log is not None:
+        copy["route"] = dict(copy["route"], log=str(loaded.resolve(loaded.scenario.route.log).resolve()))
     with tempfile.TemporaryDirectory() as tmp:
-        copy = dict(data, name=loaded.scenario.name)
         path = Path(tmp) / "proposed.yaml"
         path.write_text(yaml.safe_dump(copy, sort_keys=False), encoding="utf-8")
-        if loaded.scenario.route.log is not None:
-            copy["route"] = dict(copy["route"], log=str(loaded.resolve(loaded.scenario.route.log).resolve()))
-            path.write_text(yaml.safe_dump(copy, sort_keys=False), encoding="utf-8")
         res = {}
         for key, p in (("original", str(loaded.path)), ("proposed", str(path))):
             sr = next(iter(run_campaign([p], runs=runs, configs=["uwb"], seed=seed).scenarios.values()))
