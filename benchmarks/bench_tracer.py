@@ -10,7 +10,9 @@ Synthetic geometry (metres, world frame, z up): a 20 m × 20 m building with 4 o
 Prints links/s (best of several repeats, JIT warm-up excluded), the link-class mix and the mix of
 path kinds. The kernel is single-threaded (plain ``@njit``, no ``prange``), so the figure is one
 core's. ``--max-bounces 2`` and ``--diffraction`` time the search beyond one bounce
-(:mod:`forktrack.scene.paths`); ``--compare`` times order 1 and order 2 + diffraction side by side.
+(:mod:`forktrack.scene.paths`, ``--path-rule first`` for the first-arriving path); ``--compare``
+times order 1, order 2 + diffraction (strongest path) and order 2 + diffraction (first path) side by
+side. The route mix is scenario A's link-time fractions (UWB cycles are evenly spaced in time).
 """
 
 from __future__ import annotations
@@ -88,7 +90,7 @@ def time_trace(scene, tags, anchors, opts: dict, repeat: int, label: str) -> Non
     kinds = ", ".join(
         f"{k.name.lower()} {c / n_links:.1%}" for k, c in zip(PathKind, trace.kind_counts(), strict=True)
     )
-    order = f"max_bounces {opts['max_bounces']}, diffraction {opts['diffraction']}"
+    order = f"max_bounces {opts['max_bounces']}, diffraction {opts['diffraction']}, {opts['path_rule']}"
     print(f"{label} ({order}): {n_links} links ({tags.shape[0]} tag positions x {anchors.shape[0]} anchors)")
     print(f"  best of {repeat}: {best:.3f} s -> {n_links / best:,.0f} links/s (one thread); mix: {mix}")
     print(f"  path kinds: {kinds}")
@@ -103,11 +105,12 @@ def main() -> None:
     parser.add_argument("--synthetic", action="store_true", help="use the synthetic 20 m hall instead")
     parser.add_argument("--max-bounces", type=int, default=1, choices=(1, 2), help="specular order")
     parser.add_argument("--diffraction", action="store_true", help="search paths around vertical edges")
+    parser.add_argument("--path-rule", default="strongest", choices=("strongest", "first"))
     parser.add_argument("--compare", action="store_true", help="order 1, then order 2 + diffraction")
     args = parser.parse_args()
-    settings = [(args.max_bounces, args.diffraction)]
+    settings = [(args.max_bounces, args.diffraction, args.path_rule)]
     if args.compare:
-        settings = [(1, False), (2, True)]
+        settings = [(1, False, "strongest"), (2, True, "strongest"), (2, True, "first")]
 
     if args.synthetic:
         scene, anchors, tags, route_tags = build_scene(WALLS, BOXES), ANCHORS, tag_grid(args.step), None
@@ -119,8 +122,9 @@ def main() -> None:
     trace_links(scene, tags[:10], anchors, max_range_m=args.max_range)
     print(f"JIT warm-up (compile or cache load): {time.perf_counter() - t0:.2f} s")
     print(f"scene {label}: {scene.n_walls} walls, {scene.n_boxes} boxes, {scene.n_faces} faces")
-    for max_bounces, diffraction in settings:
-        opts = {"max_range_m": args.max_range, "max_bounces": max_bounces, "diffraction": diffraction}
+    for max_bounces, diffraction, rule in settings:
+        opts = {"max_range_m": args.max_range, "max_bounces": max_bounces, "diffraction": diffraction,
+                "path_rule": rule}  # fmt: skip
         time_trace(scene, tags, anchors, opts, args.repeat, "floor grid")
         if route_tags is not None:
             reps = max(1, 1_000_000 // (route_tags.shape[0] * anchors.shape[0]))

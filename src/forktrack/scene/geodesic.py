@@ -105,9 +105,12 @@ def corner_graph(prism_table: np.ndarray, face_table: np.ndarray) -> CornerGraph
 
 
 @njit(cache=True)
-def _visible(pr, fc, front, px, py, pz, c, out):
-    """Corners seen from P (own prism by the front test, the others by clipping) into ``out``."""
-    for i in range(c):
+def visible_corners(pr, fc, front, px, py, out):
+    """Corners seen from the point P = (px, py) on the floor plan into ``out`` (C,) bool: its own
+    prism by the front test (``front``: P's front distances to every face), the others by clipping
+    the leg P → corner."""
+    pz = PLAN_Z_M
+    for i in range(fc.shape[0]):
         k, j = i // 4, i % 4
         f_prev = 4 * k + (j + 3) % 4
         out[i] = (front[f_prev] > 0.0 or front[i] > 0.0) and clear_leg(
@@ -158,25 +161,24 @@ def _path_loss(fc, nxt, i, j, tx, ty, ax, ay, wavelength, pts):
 
 
 @njit(cache=True)
-def best_geodesic(pr, fc, dist, nxt, tag, anc, opts, best_m, out, ft, fa, vis_t, vis_a, pts):
+def best_geodesic(pr, fc, dist, nxt, tag, anc, opts, best_m, out, vis_t, vis_a, pts):
     """The geodesic diffraction chain of a blocked link if its metric beats ``best_m``; writes
     (metric, length, loss, first corner x, y, last corner x, y) to ``out``; returns the new best
-    metric. ``ft`` / ``fa``: front distances of tag and anchor; ``vis_t``, ``vis_a`` (C,) bool and
+    metric. ``vis_t``, ``vis_a``: the corners tag and anchor see (:func:`visible_corners`);
     ``pts`` (C + 2, 2) scratch."""
     tx, ty, tz, ax, ay, az = tag[0], tag[1], tag[2], anc[0], anc[1], anc[2]
     c = fc.shape[0]
-    _visible(pr, fc, ft, tx, ty, PLAN_Z_M, c, vis_t)
-    _visible(pr, fc, fa, ax, ay, PLAN_Z_M, c, vis_a)
     h_best, bi, bj = np.inf, -1, -1
+    for j in range(c):  # pts[j, 0]: horizontal distance corner j → A (∞ when A does not see it)
+        pts[j, 0] = math.hypot(ax - fc[j, 0], ay - fc[j, 1]) if vis_a[j] else np.inf
     for i in range(c):
         if not vis_t[i]:
             continue
         hi = math.hypot(fc[i, 0] - tx, fc[i, 1] - ty)
         for j in range(c):
-            if vis_a[j] and dist[i, j] < np.inf:
-                h = hi + dist[i, j] + math.hypot(ax - fc[j, 0], ay - fc[j, 1])
-                if h < h_best:
-                    h_best, bi, bj = h, i, j
+            h = hi + dist[i, j] + pts[j, 0]
+            if h < h_best:
+                h_best, bi, bj = h, i, j
     if bi < 0:
         return best_m
     length = math.sqrt(h_best * h_best + (az - tz) ** 2)

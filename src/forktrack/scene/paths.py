@@ -2,11 +2,11 @@
 around vertical prism edges (wall ends, door jambs, rack corners), with their interaction losses.
 
 Units metres and dB, world frame (x, y floor, z up); prisms and faces as in
-:mod:`forktrack.scene.building`. Every path is a polyline T → X₁ (→ X₂) → A whose 2-D unfolded
+:mod:`forktrack.scene.building`. Every path is a polyline T → X₁ → … → A whose 2-D unfolded
 horizontal length is H; the height along it is linear in the unfolded horizontal distance (the
-shortest path over vertical walls and edges), so the 3-D length is L = √(H² + (z_A − z_T)²) and an
-interaction point at unfolded distance h sits at z = z_T + (h / H)(z_A − z_T), which must lie in
-[0, h_prism] of the face or edge used.
+shortest path over vertical walls and edges), so the 3-D length is L = √(H² + (z_A − z_T)²). A
+reflection point at unfolded distance h sits at z = z_T + (h / H)(z_A − z_T), which must lie in
+[0, h_prism] of its face; vertical edges are taken to span the path's height.
 
 **Second-order reflection** (image of an image) on faces f₁ (first) and f₂ (second) of different
 prisms (a ray leaving a convex prism's face cannot reach another face of the same prism):
@@ -25,11 +25,11 @@ the plane of incidence — with the relative permittivity ε_r (ITU-R P.2040-1, 
 θ is the 3-D angle of incidence from the face normal (concrete: 8.1 dB at normal incidence,
 → 0 dB at grazing).
 
-**Diffraction** at a vertical edge E (a prism corner): T → E → A with both legs clear and the prism
-inside the bend (its centre c satisfies c − E = α(T − E) + β(A − E) with α, β > 0, i.e. the path
-wraps around the obstacle). A wall end or a door jamb of finite thickness is also crossed around
-both corners E₁, E₂ of one face (T → E₁ → E₂ → A, each bend wrapping the prism), counted as one
-thick edge. Loss: the single knife-edge approximation of ITU-R P.526-15 (eq. 31),
+**Diffraction** round vertical edges (prism corners: wall ends, door jambs, rack corners): the
+shortest path over the edges, T → E₁ → … → Eₖ → A, found on the corner visibility graph
+(:mod:`forktrack.scene.geodesic`); consecutive corners of one prism (both corners of a wall end or
+door jamb of finite thickness) count as one thick edge. Loss per edge: the single knife-edge
+approximation of ITU-R P.526-15 (eq. 31),
 
     J(ν) = 6.9 + 20 log₁₀(√((ν − 0.1)² + 1) + ν − 0.1) dB  for ν > −0.78 (else 0),
     ν = θ √(2 d₁ d₂ / (λ (d₁ + d₂)))                          (P.526 eq. 26)
@@ -49,7 +49,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
 from forktrack.scene.clip import clear_leg
@@ -81,28 +80,6 @@ def edge_loss_db(bend_rad, d1, d2, wavelength_m):
     """Knife-edge loss of a horizontal bend ``bend_rad`` with horizontal distances d1, d2 [m]."""
     nu = bend_rad * math.sqrt(2.0 * d1 * d2 / (wavelength_m * (d1 + d2)))
     return knife_edge_loss_db(nu)
-
-
-@njit(cache=True, inline="always")
-def _bend(ax, ay, ex, ey, bx, by):
-    """Horizontal turning angle [rad] of the polyline a → e → b at e (0 = straight on)."""
-    ux, uy = ex - ax, ey - ay
-    vx, vy = bx - ex, by - ey
-    return abs(math.atan2(ux * vy - uy * vx, ux * vx + uy * vy))
-
-
-@njit(cache=True, inline="always")
-def _wraps(cx, cy, ex, ey, px, py, qx, qy):
-    """True when c − e = α(p − e) + β(q − e) with α, β > 0 (c inside the bend p–e–q)."""
-    ax, ay = px - ex, py - ey
-    bx, by = qx - ex, qy - ey
-    det = ax * by - ay * bx
-    if abs(det) < 1e-15:
-        return False
-    rx, ry = cx - ex, cy - ey
-    alpha = (rx * by - ry * bx) / det
-    beta = (ax * ry - ay * rx) / det
-    return alpha > 0.0 and beta > 0.0
 
 
 @njit(cache=True, inline="always")
@@ -181,94 +158,11 @@ def best_double_reflection(pr, fc, fprism, tag, anc, opts, best_m, out, front_t,
     return best_m
 
 
-@njit(cache=True, inline="always")
-def _edge_candidate(pr, k, e1x, e1y, e2x, e2y, tag, anc, wavelength, loss_weight, bound_sq, cand, n):
-    """Path T → E₁ (→ E₂) → A around prism k (E₂ = E₁ for a single edge), module docstring;
-    fills ``cand[n]`` = (metric, length, loss, e1x, e1y, e2x, e2y, z1, z2) and returns the metric
-    (inf when the geometry gives no path or L² ≥ ``bound_sq``)."""
-    tx, ty, tz = tag[0], tag[1], tag[2]
-    ax, ay, az = anc[0], anc[1], anc[2]
-    cx, cy = pr[k, 0], pr[k, 1]
-    single = e1x == e2x and e1y == e2y
-    if single:
-        if not _wraps(cx, cy, e1x, e1y, tx, ty, ax, ay):
-            return np.inf
-    elif not (_wraps(cx, cy, e1x, e1y, tx, ty, e2x, e2y) and _wraps(cx, cy, e2x, e2y, e1x, e1y, ax, ay)):
-        return np.inf
-    h1 = math.hypot(e1x - tx, e1y - ty)
-    hm = math.hypot(e2x - e1x, e2y - e1y)
-    h3 = math.hypot(ax - e2x, ay - e2y)
-    h_tot = h1 + hm + h3
-    dz = az - tz
-    length_sq = h_tot * h_tot + dz * dz
-    if length_sq >= bound_sq:
-        return np.inf
-    length = math.sqrt(length_sq)
-    z1 = tz + dz * h1 / h_tot
-    z2 = tz + dz * (h1 + hm) / h_tot
-    if min(z1, z2) < 0.0 or max(z1, z2) > pr[k, 8]:
-        return np.inf
-    bend = _bend(tx, ty, e1x, e1y, ax, ay) if single else (
-        _bend(tx, ty, e1x, e1y, e2x, e2y) + _bend(e1x, e1y, e2x, e2y, ax, ay))  # fmt: skip
-    loss = edge_loss_db(bend, h1 + 0.5 * hm, h3 + 0.5 * hm, wavelength)
-    metric = 20.0 * math.log10(length) + loss_weight * loss
-    cand[n, 0], cand[n, 1], cand[n, 2] = metric, length, loss
-    cand[n, 3], cand[n, 4], cand[n, 5], cand[n, 6], cand[n, 7], cand[n, 8] = e1x, e1y, e2x, e2y, z1, z2
-    return metric
-
-
-@njit(cache=True, inline="always")
-def _sees(front, f_prev, f_next):
-    """A point sees a corner of a convex prism (outside it) when it is in front of one of the
-    corner's two faces."""
-    return front[f_prev] > 0.0 or front[f_next] > 0.0
-
-
 @njit(cache=True)
 def front_distances(fc, x, y, front):
     """δ = (p − p₀)·n of the point (x, y) for every face, into ``front`` (F,)."""
     for f in range(fc.shape[0]):
         front[f] = _front(fc, f, x, y)
-
-
-@njit(cache=True)
-def best_diffraction(pr, fc, tag, anc, opts, best_m, out, cand, ft, fa):
-    """Strongest clear diffraction path (single corner, or both corners of one face in either
-    order) whose metric beats ``best_m``; same ``out`` layout as :func:`best_double_reflection`.
-    ``cand`` is a (12 P, 9) scratch array; ``ft`` / ``fa`` the tag's and the anchor's
-    :func:`front_distances`. Candidates are checked in increasing metric."""
-    n = 0
-    bound = opts.max_range_m if best_m > 20.0 * math.log10(opts.max_range_m) else 10.0 ** (best_m / 20.0)
-    b2 = bound * bound * (1.0 + 1e-12)
-    lam, w = opts.wavelength_m, opts.loss_weight
-    for k in range(pr.shape[0]):
-        for j in range(4):
-            f, fp, fn = 4 * k + j, 4 * k + (j + 3) % 4, 4 * k + (j + 1) % 4
-            p0x, p0y, p1x, p1y = fc[f, 0], fc[f, 1], fc[f, 2], fc[f, 3]
-            t0, t1 = _sees(ft, fp, f), _sees(ft, f, fn)
-            a0, a1 = _sees(fa, fp, f), _sees(fa, f, fn)
-            if t0 and a0:
-                n += _edge_candidate(pr, k, p0x, p0y, p0x, p0y, tag, anc, lam, w, b2, cand, n) < best_m
-            if t0 and a1:
-                n += _edge_candidate(pr, k, p0x, p0y, p1x, p1y, tag, anc, lam, w, b2, cand, n) < best_m
-            if t1 and a0:
-                n += _edge_candidate(pr, k, p1x, p1y, p0x, p0y, tag, anc, lam, w, b2, cand, n) < best_m
-    tx, ty, tz = tag[0], tag[1], tag[2]
-    ax, ay, az = anc[0], anc[1], anc[2]
-    while n > 0:
-        i_best = 0
-        for i in range(1, n):
-            if cand[i, 0] < cand[i_best, 0]:
-                i_best = i
-        c = cand[i_best]
-        if clear_leg(pr, tx, ty, tz, c[3], c[4], c[7], False, True) and clear_leg(
-            pr, c[5], c[6], c[8], ax, ay, az, True, False
-        ):
-            out[:] = c[:7]
-            return c[0]
-        n -= 1
-        cand[i_best, :] = cand[n, :]
-    return best_m
 
 
 def wavelength_m(frequency_hz: float) -> float:
@@ -278,7 +172,6 @@ def wavelength_m(frequency_hz: float) -> float:
 
 __all__ = [
     "SPEED_OF_LIGHT_MPS",
-    "best_diffraction",
     "best_double_reflection",
     "edge_loss_db",
     "front_distances",

@@ -49,9 +49,8 @@ from numba import njit
 
 from forktrack.scene.building import Scene
 from forktrack.scene.clip import EPS_BOUNCE_M, clear_span, direct_crossings
-from forktrack.scene.geodesic import best_geodesic
+from forktrack.scene.geodesic import best_geodesic, visible_corners
 from forktrack.scene.paths import (
-    best_diffraction,
     best_double_reflection,
     front_distances,
     reflection_loss_db,
@@ -98,15 +97,15 @@ class TraceOptions(NamedTuple):
 
 
 class Scratch(NamedTuple):
-    """Per-kernel work arrays of the extended search (F faces = C corners): δ of the tag and of the
-    anchor per face (F,), the diffraction candidates (3 F, 9), the corners seen by the tag and by
-    the anchor (F,) and the points of a diffraction chain (F + 2, 2)."""
+    """Per-kernel work arrays of the extended search (F faces = C corners, M anchors): δ of the tag
+    and of the anchor per face (F,), the corners seen by the tag (F,) and by every anchor (M, F),
+    the tag whose corners ``vis_t`` holds (1,), and the points of a diffraction chain (F + 2, 2)."""
 
     front_t: np.ndarray
     front_a: np.ndarray
-    edges: np.ndarray
     vis_t: np.ndarray
-    vis_a: np.ndarray
+    vis_anchor: np.ndarray
+    vis_tag: np.ndarray
     chain: np.ndarray
 
 
@@ -210,9 +209,10 @@ def _legs_clear(pr, tx, ty, tz, qx, qy, qz, ax, ay, az):
 
 
 @njit(cache=True)
-def _strongest(pr, fc, fprism, graph, tag, anc, opts, cl, cq, best, scratch):
-    """Strongest clear indirect path (module docstring): fills ``best`` = (metric, length, loss,
-    x1, y1, x2, y2) and returns its :class:`PathKind` code (NONE when there is none)."""
+def _strongest(pr, fc, fprism, graph, tag, anc, i, j, opts, cl, cq, best, scratch):
+    """Strongest clear indirect path of tag i → anchor j (module docstring): fills ``best`` =
+    (metric, length, loss, x1, y1, x2, y2) and returns its :class:`PathKind` code (NONE when there
+    is none)."""
     tx, ty, tz, ax, ay, az = tag[0], tag[1], tag[2], anc[0], anc[1], anc[2]
     _candidates(fc, tx, ty, tz, ax, ay, az, opts.max_range_m, cl, cq)
     best[:] = np.nan
@@ -230,12 +230,12 @@ def _strongest(pr, fc, fprism, graph, tag, anc, opts, cl, cq, best, scratch):
         front_distances(fc, tx, ty, scratch.front_t)
         front_distances(fc, ax, ay, scratch.front_a)
     if opts.diffraction:
-        m = best_diffraction(
-            pr, fc, tag, anc, opts, best_m, best, scratch.edges, scratch.front_t, scratch.front_a
-        )
+        if scratch.vis_tag[0] != i:  # the corners a tag sees serve all its anchors
+            visible_corners(pr, fc, scratch.front_t, tx, ty, scratch.vis_t)
+            scratch.vis_tag[0] = i
         m = best_geodesic(
-            pr, fc, graph.length_m, graph.next_hop, tag, anc, opts, m, best,
-            scratch.front_t, scratch.front_a, scratch.vis_t, scratch.vis_a, scratch.chain,
+            pr, fc, graph.length_m, graph.next_hop, tag, anc, opts, best_m, best,
+            scratch.vis_t, scratch.vis_anchor[j], scratch.chain,
         )  # fmt: skip
         if m < best_m:
             best_m, kind = m, _K_DIFF
@@ -251,11 +251,11 @@ def _strongest(pr, fc, fprism, graph, tag, anc, opts, cl, cq, best, scratch):
 
 
 @njit(cache=True)
-def _indirect(pr, fc, fprism, graph, tag, anc, opts, cl, cq, best, scratch):
+def _indirect(pr, fc, fprism, graph, tag, anc, i, j, opts, cl, cq, best, scratch):
     """NLOS-hard path of a blocked link: the paper's shortest single bounce, or the strongest
     path of the extended search; returns its :class:`PathKind` (``best`` as in :func:`_strongest`)."""
     if opts.max_bounces >= 2 or opts.diffraction:
-        return _strongest(pr, fc, fprism, graph, tag, anc, opts, cl, cq, best, scratch)
+        return _strongest(pr, fc, fprism, graph, tag, anc, i, j, opts, cl, cq, best, scratch)
     best[:] = np.nan
     f = _best_bounce(pr, fc, tag[0], tag[1], tag[2], anc[0], anc[1], anc[2], opts.max_range_m, cl, cq)
     if f < 0:
@@ -275,8 +275,13 @@ def _trace_kernel(pr, fc, fprism, graph, tags, anchors, opts, cls, dist, path, c
     cq = np.empty((fc.shape[0], 3))
     best = np.empty(7)
     nf = fc.shape[0]
-    scratch = Scratch(np.empty(nf), np.empty(nf), np.empty((3 * nf, 9)), np.empty(nf, dtype=np.bool_),
-                      np.empty(nf, dtype=np.bool_), np.empty((nf + 2, 2)))  # fmt: skip
+    scratch = Scratch(np.empty(nf), np.empty(nf), np.empty(nf, dtype=np.bool_),
+                      np.zeros((anchors.shape[0], nf), dtype=np.bool_), np.full(1, -1, dtype=np.int64),
+                      np.empty((nf + 2, 2)))  # fmt: skip
+    if opts.diffraction:
+        for j in range(anchors.shape[0]):
+            front_distances(fc, anchors[j, 0], anchors[j, 1], scratch.front_a)
+            visible_corners(pr, fc, scratch.front_a, anchors[j, 0], anchors[j, 1], scratch.vis_anchor[j])
     for i in range(tags.shape[0]):
         tx, ty, tz = tags[i, 0], tags[i, 1], tags[i, 2]
         for j in range(anchors.shape[0]):
@@ -298,7 +303,7 @@ def _trace_kernel(pr, fc, fprism, graph, tags, anchors, opts, cls, dist, path, c
                 path[i, j] = d
                 loss[i, j] = 0.0
                 continue
-            k = _indirect(pr, fc, fprism, graph, tags[i], anchors[j], opts, cl, cq, best, scratch)
+            k = _indirect(pr, fc, fprism, graph, tags[i], anchors[j], i, j, opts, cl, cq, best, scratch)
             if k != _K_NONE:
                 cls[i, j] = _HARD
                 kind[i, j] = k
