@@ -161,22 +161,27 @@ def _path_loss(fc, nxt, i, j, tx, ty, ax, ay, wavelength, pts):
 
 
 @njit(cache=True)
-def best_geodesic(pr, fc, dist, nxt, tag, anc, opts, best_m, out, vis_t, vis_a, pts):
+def best_geodesic(pr, fc, dist, nxt, tag, anc, opts, best_m, out, vis_t, vis_a, pts, seen_a):
     """The geodesic diffraction chain of a blocked link if its metric beats ``best_m``; writes
     (metric, length, loss, first corner x, y, last corner x, y) to ``out``; returns the new best
     metric. ``vis_t``, ``vis_a``: the corners tag and anchor see (:func:`visible_corners`);
-    ``pts`` (C + 2, 2) scratch."""
+    ``pts`` (C + 2, 2) and ``seen_a`` (C,) int64 scratch."""
     tx, ty, tz, ax, ay, az = tag[0], tag[1], tag[2], anc[0], anc[1], anc[2]
     c = fc.shape[0]
     h_best, bi, bj = np.inf, -1, -1
-    for j in range(c):  # pts[j, 0]: horizontal distance corner j → A (∞ when A does not see it)
-        pts[j, 0] = math.hypot(ax - fc[j, 0], ay - fc[j, 1]) if vis_a[j] else np.inf
+    n_a = 0
+    for j in range(c):  # the corners A sees, with their horizontal distance to A in pts[:, 0]
+        if vis_a[j]:
+            seen_a[n_a] = j
+            pts[n_a, 0] = math.hypot(ax - fc[j, 0], ay - fc[j, 1])
+            n_a += 1
     for i in range(c):
         if not vis_t[i]:
             continue
         hi = math.hypot(fc[i, 0] - tx, fc[i, 1] - ty)
-        for j in range(c):
-            h = hi + dist[i, j] + pts[j, 0]
+        for m in range(n_a):
+            j = seen_a[m]
+            h = hi + dist[i, j] + pts[m, 0]
             if h < h_best:
                 h_best, bi, bj = h, i, j
     if bi < 0:

@@ -99,7 +99,8 @@ class TraceOptions(NamedTuple):
 class Scratch(NamedTuple):
     """Per-kernel work arrays of the extended search (F faces = C corners, M anchors): δ of the tag
     and of the anchor per face (F,), the corners seen by the tag (F,) and by every anchor (M, F),
-    the tag whose corners ``vis_t`` holds (1,), and the points of a diffraction chain (F + 2, 2)."""
+    the tag whose corners ``vis_t`` holds (1,), the points of a diffraction chain (F + 2, 2) and an
+    (F,) int64 list of corner indices."""
 
     front_t: np.ndarray
     front_a: np.ndarray
@@ -107,6 +108,7 @@ class Scratch(NamedTuple):
     vis_anchor: np.ndarray
     vis_tag: np.ndarray
     chain: np.ndarray
+    seen: np.ndarray
 
 
 class CornerTables(NamedTuple):
@@ -235,7 +237,7 @@ def _strongest(pr, fc, fprism, graph, tag, anc, i, j, opts, cl, cq, best, scratc
             scratch.vis_tag[0] = i
         m = best_geodesic(
             pr, fc, graph.length_m, graph.next_hop, tag, anc, opts, best_m, best,
-            scratch.vis_t, scratch.vis_anchor[j], scratch.chain,
+            scratch.vis_t, scratch.vis_anchor[j], scratch.chain, scratch.seen,
         )  # fmt: skip
         if m < best_m:
             best_m, kind = m, _K_DIFF
@@ -277,7 +279,7 @@ def _trace_kernel(pr, fc, fprism, graph, tags, anchors, opts, cls, dist, path, c
     nf = fc.shape[0]
     scratch = Scratch(np.empty(nf), np.empty(nf), np.empty(nf, dtype=np.bool_),
                       np.zeros((anchors.shape[0], nf), dtype=np.bool_), np.full(1, -1, dtype=np.int64),
-                      np.empty((nf + 2, 2)))  # fmt: skip
+                      np.empty((nf + 2, 2)), np.empty(nf, dtype=np.int64))  # fmt: skip
     if opts.diffraction:
         for j in range(anchors.shape[0]):
             front_distances(fc, anchors[j, 0], anchors[j, 1], scratch.front_a)
