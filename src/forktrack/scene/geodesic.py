@@ -161,31 +161,49 @@ def _path_loss(fc, nxt, i, j, tx, ty, ax, ay, wavelength, pts):
 
 
 @njit(cache=True)
-def best_geodesic(pr, fc, dist, nxt, tag, anc, opts, best_m, out, vis_t, vis_a, pts, seen_a):
+def anchor_tail(fc, dist, vis_a, ax, ay, tail, last):
+    """For every corner i, the shortest horizontal length from cᵢ to A over the corners A sees,
+    tail[i] = min_j D[i, j] + |c_j − A| [m] (∞ if none), and that last corner j (``last``)."""
+    c = fc.shape[0]
+    for i in range(c):
+        tail[i] = np.inf
+        last[i] = -1
+    for j in range(c):
+        if not vis_a[j]:
+            continue
+        h_a = math.hypot(ax - fc[j, 0], ay - fc[j, 1])
+        for i in range(c):
+            h = dist[i, j] + h_a
+            if h < tail[i]:
+                tail[i], last[i] = h, j
+
+
+@njit(cache=True)
+def best_geodesic(pr, fc, nxt, tag, anc, opts, best_m, out, front_t, tail, last, key, pts):
     """The geodesic diffraction chain of a blocked link if its metric beats ``best_m``; writes
     (metric, length, loss, first corner x, y, last corner x, y) to ``out``; returns the new best
-    metric. ``vis_t``, ``vis_a``: the corners tag and anchor see (:func:`visible_corners`);
-    ``pts`` (C + 2, 2) and ``seen_a`` (C,) int64 scratch."""
+    metric. ``front_t``: the tag's front distances; ``tail`` / ``last``: :func:`anchor_tail` of the
+    anchor; ``key`` (C,) and ``pts`` (C + 2, 2) scratch. The first corner is the one minimising
+    |T − cᵢ| + tail[i] among the corners T sees; visibility is clipped lazily, in that order."""
     tx, ty, tz, ax, ay, az = tag[0], tag[1], tag[2], anc[0], anc[1], anc[2]
     c = fc.shape[0]
-    h_best, bi, bj = np.inf, -1, -1
-    n_a = 0
-    for j in range(c):  # the corners A sees, with their horizontal distance to A in pts[:, 0]
-        if vis_a[j]:
-            seen_a[n_a] = j
-            pts[n_a, 0] = math.hypot(ax - fc[j, 0], ay - fc[j, 1])
-            n_a += 1
     for i in range(c):
-        if not vis_t[i]:
-            continue
-        hi = math.hypot(fc[i, 0] - tx, fc[i, 1] - ty)
-        for m in range(n_a):
-            j = seen_a[m]
-            h = hi + dist[i, j] + pts[m, 0]
-            if h < h_best:
-                h_best, bi, bj = h, i, j
-    if bi < 0:
-        return best_m
+        k, j = i // 4, i % 4
+        own = front_t[4 * k + (j + 3) % 4] > 0.0 or front_t[i] > 0.0  # T outside its own prism
+        key[i] = math.hypot(fc[i, 0] - tx, fc[i, 1] - ty) + tail[i] if own else np.inf
+    bi = -1
+    while True:
+        i_min, h_best = -1, np.inf
+        for i in range(c):
+            if key[i] < h_best:
+                i_min, h_best = i, key[i]
+        if i_min < 0:
+            return best_m
+        if clear_leg(pr, tx, ty, PLAN_Z_M, fc[i_min, 0], fc[i_min, 1], PLAN_Z_M, False, True):
+            bi = i_min
+            break
+        key[i_min] = np.inf
+    bj = last[bi]
     length = math.sqrt(h_best * h_best + (az - tz) ** 2)
     if length > opts.max_range_m or 20.0 * math.log10(length) >= best_m:
         return best_m

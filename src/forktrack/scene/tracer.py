@@ -49,7 +49,7 @@ from numba import njit
 
 from forktrack.scene.building import Scene
 from forktrack.scene.clip import EPS_BOUNCE_M, clear_span, direct_crossings
-from forktrack.scene.geodesic import best_geodesic, visible_corners
+from forktrack.scene.geodesic import anchor_tail, best_geodesic, visible_corners
 from forktrack.scene.paths import (
     best_double_reflection,
     front_distances,
@@ -98,17 +98,16 @@ class TraceOptions(NamedTuple):
 
 class Scratch(NamedTuple):
     """Per-kernel work arrays of the extended search (F faces = C corners, M anchors): δ of the tag
-    and of the anchor per face (F,), the corners seen by the tag (F,) and by every anchor (M, F),
-    the tag whose corners ``vis_t`` holds (1,), the points of a diffraction chain (F + 2, 2) and an
-    (F,) int64 list of corner indices."""
+    and of the anchor per face (F,); per anchor the shortest corner-to-anchor tails and their last
+    corners (M, F) (:func:`~forktrack.scene.geodesic.anchor_tail`); the corner keys (F,) and the
+    points of a diffraction chain (F + 2, 2)."""
 
     front_t: np.ndarray
     front_a: np.ndarray
-    vis_t: np.ndarray
-    vis_anchor: np.ndarray
-    vis_tag: np.ndarray
+    tail: np.ndarray
+    last: np.ndarray
+    key: np.ndarray
     chain: np.ndarray
-    seen: np.ndarray
 
 
 class CornerTables(NamedTuple):
@@ -232,12 +231,9 @@ def _strongest(pr, fc, fprism, graph, tag, anc, i, j, opts, cl, cq, best, scratc
         front_distances(fc, tx, ty, scratch.front_t)
         front_distances(fc, ax, ay, scratch.front_a)
     if opts.diffraction:
-        if scratch.vis_tag[0] != i:  # the corners a tag sees serve all its anchors
-            visible_corners(pr, fc, scratch.front_t, tx, ty, scratch.vis_t)
-            scratch.vis_tag[0] = i
         m = best_geodesic(
-            pr, fc, graph.length_m, graph.next_hop, tag, anc, opts, best_m, best,
-            scratch.vis_t, scratch.vis_anchor[j], scratch.chain, scratch.seen,
+            pr, fc, graph.next_hop, tag, anc, opts, best_m, best, scratch.front_t,
+            scratch.tail[j], scratch.last[j], scratch.key, scratch.chain,
         )  # fmt: skip
         if m < best_m:
             best_m, kind = m, _K_DIFF
@@ -277,13 +273,16 @@ def _trace_kernel(pr, fc, fprism, graph, tags, anchors, opts, cls, dist, path, c
     cq = np.empty((fc.shape[0], 3))
     best = np.empty(7)
     nf = fc.shape[0]
-    scratch = Scratch(np.empty(nf), np.empty(nf), np.empty(nf, dtype=np.bool_),
-                      np.zeros((anchors.shape[0], nf), dtype=np.bool_), np.full(1, -1, dtype=np.int64),
-                      np.empty((nf + 2, 2)), np.empty(nf, dtype=np.int64))  # fmt: skip
+    m = anchors.shape[0]
+    tail, last = np.full((m, nf), np.inf), np.full((m, nf), -1, dtype=np.int64)
+    scratch = Scratch(np.empty(nf), np.empty(nf), tail, last, np.empty(nf), np.empty((nf + 2, 2)))
     if opts.diffraction:
-        for j in range(anchors.shape[0]):
-            front_distances(fc, anchors[j, 0], anchors[j, 1], scratch.front_a)
-            visible_corners(pr, fc, scratch.front_a, anchors[j, 0], anchors[j, 1], scratch.vis_anchor[j])
+        seen = np.empty(nf, dtype=np.bool_)
+        for j in range(m):
+            ax, ay = anchors[j, 0], anchors[j, 1]
+            front_distances(fc, ax, ay, scratch.front_a)
+            visible_corners(pr, fc, scratch.front_a, ax, ay, seen)
+            anchor_tail(fc, graph.length_m, seen, ax, ay, scratch.tail[j], scratch.last[j])
     for i in range(tags.shape[0]):
         tx, ty, tz = tags[i, 0], tags[i, 1], tags[i, 2]
         for j in range(anchors.shape[0]):
