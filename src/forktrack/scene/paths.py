@@ -97,23 +97,30 @@ def _front(fc, f, x, y):
 
 
 @njit(cache=True)
-def best_double_reflection(pr, fc, fprism, tag, anc, opts, best_m, out, front_t, front_a):
+def best_double_reflection(pr, fc, fprism, tag, anc, opts, best_m, out, front_t, front_a, faces_t):
     """Strongest clear second-order reflection whose metric beats ``best_m``; writes
     (metric, length, loss, q1x, q1y, q2x, q2y) to ``out`` and returns the new best metric.
-    ``front_t`` / ``front_a`` are the tag's and the anchor's :func:`front_distances`."""
+    ``front_t`` / ``front_a`` are the tag's and the anchor's :func:`front_distances`; ``faces_t``
+    (F,) int64 scratch."""
     tx, ty, tz = tag[0], tag[1], tag[2]
     ax, ay, az = anc[0], anc[1], anc[2]
     dz = az - tz
     nf = fc.shape[0]
+    n_t = 0
+    for f in range(nf):  # the faces T is in front of
+        if front_t[f] > 0.0:
+            faces_t[n_t] = f
+            n_t += 1
     bound = min(10.0 ** (best_m / 20.0), opts.max_range_m) if best_m < 400.0 else opts.max_range_m
     for f2 in range(nf):
         d_a = front_a[f2]
         if d_a <= 0.0:
             continue
         ipx, ipy = ax - 2.0 * d_a * fc[f2, 4], ay - 2.0 * d_a * fc[f2, 5]
-        for f1 in range(nf):
+        for m in range(n_t):
+            f1 = faces_t[m]
             d_t = front_t[f1]
-            if d_t <= 0.0 or fprism[f1] == fprism[f2]:
+            if fprism[f1] == fprism[f2]:
                 continue
             d_i = _front(fc, f1, ipx, ipy)
             if d_i <= 0.0:

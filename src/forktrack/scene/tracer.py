@@ -100,7 +100,7 @@ class Scratch(NamedTuple):
     """Per-kernel work arrays of the extended search (F faces = C corners, M anchors): δ of the tag
     and of the anchor per face (F,); per anchor the shortest corner-to-anchor tails and their last
     corners (M, F) (:func:`~forktrack.scene.geodesic.anchor_tail`); the corner keys (F,) and the
-    points of a diffraction chain (F + 2, 2)."""
+    points of a diffraction chain (F + 2, 2); an (F,) int64 list of faces."""
 
     front_t: np.ndarray
     front_a: np.ndarray
@@ -108,6 +108,7 @@ class Scratch(NamedTuple):
     last: np.ndarray
     key: np.ndarray
     chain: np.ndarray
+    faces: np.ndarray
 
 
 class CornerTables(NamedTuple):
@@ -239,7 +240,7 @@ def _strongest(pr, fc, fprism, graph, tag, anc, i, j, opts, cl, cq, best, scratc
             best_m, kind = m, _K_DIFF
     if opts.max_bounces >= 2:
         m = best_double_reflection(
-            pr, fc, fprism, tag, anc, opts, best_m, best, scratch.front_t, scratch.front_a
+            pr, fc, fprism, tag, anc, opts, best_m, best, scratch.front_t, scratch.front_a, scratch.faces
         )
         if m < best_m:
             best_m, kind = m, _K_R2
@@ -275,7 +276,8 @@ def _trace_kernel(pr, fc, fprism, graph, tags, anchors, opts, cls, dist, path, c
     nf = fc.shape[0]
     m = anchors.shape[0]
     tail, last = np.full((m, nf), np.inf), np.full((m, nf), -1, dtype=np.int64)
-    scratch = Scratch(np.empty(nf), np.empty(nf), tail, last, np.empty(nf), np.empty((nf + 2, 2)))
+    scratch = Scratch(np.empty(nf), np.empty(nf), tail, last, np.empty(nf), np.empty((nf + 2, 2)),
+                      np.empty(nf, dtype=np.int64))  # fmt: skip
     if opts.diffraction:
         seen = np.empty(nf, dtype=np.bool_)
         for j in range(m):
