@@ -86,3 +86,23 @@ def test_fit_path_offset_learns_the_residual_over_the_traced_path(tmp_path):
     assert "diffraction" in geo["kinds"]
     assert any("residual r − L" in n for n in prof.notes)
     assert np.any(prof.offset_m[2] != 0.0)  # the residual, not the paper's zero
+
+
+def test_path_offset_needs_one_kolakowski_folder(tmp_path):
+    from forktrack.channel.replica_paths import kolakowski_root
+    from forktrack.errors import DataError
+
+    with pytest.raises(DataError, match="exactly one kolakowski"):
+        kolakowski_root([tmp_path])
+    (tmp_path / "original").mkdir()
+    (tmp_path / "original" / "dataset_description.pdf").write_bytes(b"%PDF")
+    assert kolakowski_root([tmp_path, tmp_path / "nope"]) == tmp_path
+
+
+@need_kola
+def test_fit_rejects_an_unknown_path_rule(tmp_path, capsys):
+    args = ["channel", "fit", str(KOLA), "--out", str(tmp_path / "p.yaml"), "--nlos-hard-offset", "path",
+            "--path-rule", "loudest", "--trials", "1"]  # fmt: skip
+    assert main(args) == 2
+    assert "--path-rule" in capsys.readouterr().err
+    assert not (tmp_path / "p.yaml").exists()
