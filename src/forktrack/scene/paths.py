@@ -96,6 +96,34 @@ def _front(fc, f, x, y):
     return (x - fc[f, 0]) * fc[f, 4] + (y - fc[f, 1]) * fc[f, 5]
 
 
+@njit(cache=True, inline="always")
+def _bounce_points(fc, f1, f2, tx, ty, d_t, d_i, iix, iiy, ipx, ipy, d_a):
+    """Reflection points Q₁ on f₁ and Q₂ on f₂ of the unfolded segment T → A'' (module docstring):
+    (q1x, q1y, q2x, q2y, δ_Q₁); δ_Q₁ = −1 when a point is off its face or Q₁ behind f₂."""
+    s1 = d_t / (d_t + d_i)
+    q1x, q1y = tx + s1 * (iix - tx), ty + s1 * (iiy - ty)
+    if not _on_face(fc, f1, q1x, q1y):
+        return 0.0, 0.0, 0.0, 0.0, -1.0
+    d_q = _front(fc, f2, q1x, q1y)
+    if d_q <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0, -1.0
+    s2 = d_q / (d_q + d_a)
+    q2x, q2y = q1x + s2 * (ipx - q1x), q1y + s2 * (ipy - q1y)
+    if not _on_face(fc, f2, q2x, q2y):
+        return 0.0, 0.0, 0.0, 0.0, -1.0
+    return q1x, q1y, q2x, q2y, d_q
+
+
+@njit(cache=True, inline="always")
+def _three_legs_clear(pr, tx, ty, tz, q1x, q1y, z1, q2x, q2y, z2, ax, ay, az):
+    """T → Q₁ → Q₂ → A crosses no prism (1e-6 m next to each reflection point left out)."""
+    if not clear_leg(pr, tx, ty, tz, q1x, q1y, z1, False, True):
+        return False
+    return clear_leg(pr, q1x, q1y, z1, q2x, q2y, z2, True, True) and clear_leg(
+        pr, q2x, q2y, z2, ax, ay, az, True, False
+    )
+
+
 @njit(cache=True)
 def best_double_reflection(pr, fc, fprism, tag, anc, opts, best_m, out, front_t, front_a, faces_t):
     """Strongest clear second-order reflection whose metric beats ``best_m``; writes
@@ -129,16 +157,8 @@ def best_double_reflection(pr, fc, fprism, tag, anc, opts, best_m, out, front_t,
             h_sq = (iix - tx) ** 2 + (iiy - ty) ** 2
             if h_sq + dz * dz >= bound * bound:
                 continue
-            s1 = d_t / (d_t + d_i)
-            q1x, q1y = tx + s1 * (iix - tx), ty + s1 * (iiy - ty)
-            if not _on_face(fc, f1, q1x, q1y):
-                continue
-            d_q = _front(fc, f2, q1x, q1y)
+            q1x, q1y, q2x, q2y, d_q = _bounce_points(fc, f1, f2, tx, ty, d_t, d_i, iix, iiy, ipx, ipy, d_a)
             if d_q <= 0.0:
-                continue
-            s2 = d_q / (d_q + d_a)
-            q2x, q2y = q1x + s2 * (ipx - q1x), q1y + s2 * (ipy - q1y)
-            if not _on_face(fc, f2, q2x, q2y):
                 continue
             h_tot = math.sqrt(h_sq)
             length = math.sqrt(h_sq + dz * dz)
@@ -154,9 +174,7 @@ def best_double_reflection(pr, fc, fprism, tag, anc, opts, best_m, out, front_t,
             metric = 20.0 * math.log10(length) + opts.loss_weight * loss
             if metric >= best_m:
                 continue
-            if not (clear_leg(pr, tx, ty, tz, q1x, q1y, z1, False, True)
-                    and clear_leg(pr, q1x, q1y, z1, q2x, q2y, z2, True, True)
-                    and clear_leg(pr, q2x, q2y, z2, ax, ay, az, True, False)):  # fmt: skip
+            if not _three_legs_clear(pr, tx, ty, tz, q1x, q1y, z1, q2x, q2y, z2, ax, ay, az):
                 continue
             best_m = metric
             bound = min(10.0 ** (best_m / 20.0), opts.max_range_m)
