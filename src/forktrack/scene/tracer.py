@@ -49,9 +49,8 @@ from numba import njit
 
 from forktrack.scene.building import Scene
 from forktrack.scene.clip import EPS_BOUNCE_M, clear_span, direct_crossings
-from forktrack.scene.geodesic import best_geodesic
+from forktrack.scene.geodesic import anchor_tail, best_geodesic, visible_corners
 from forktrack.scene.paths import (
-    best_diffraction,
     best_double_reflection,
     front_distances,
     reflection_loss_db,
@@ -98,16 +97,18 @@ class TraceOptions(NamedTuple):
 
 
 class Scratch(NamedTuple):
-    """Per-kernel work arrays of the extended search (F faces = C corners): δ of the tag and of the
-    anchor per face (F,), the diffraction candidates (3 F, 9), the corners seen by the tag and by
-    the anchor (F,) and the points of a diffraction chain (F + 2, 2)."""
+    """Per-kernel work arrays of the extended search (F faces = C corners, M anchors): δ of the tag
+    and of the anchor per face (F,); per anchor the shortest corner-to-anchor tails and their last
+    corners (M, F) (:func:`~forktrack.scene.geodesic.anchor_tail`); the corner keys (F,) and the
+    points of a diffraction chain (F + 2, 2); an (F,) int64 list of faces."""
 
     front_t: np.ndarray
     front_a: np.ndarray
-    edges: np.ndarray
-    vis_t: np.ndarray
-    vis_a: np.ndarray
+    tail: np.ndarray
+    last: np.ndarray
+    key: np.ndarray
     chain: np.ndarray
+    faces: np.ndarray
 
 
 class CornerTables(NamedTuple):
@@ -210,9 +211,10 @@ def _legs_clear(pr, tx, ty, tz, qx, qy, qz, ax, ay, az):
 
 
 @njit(cache=True)
-def _strongest(pr, fc, fprism, graph, tag, anc, opts, cl, cq, best, scratch):
-    """Strongest clear indirect path (module docstring): fills ``best`` = (metric, length, loss,
-    x1, y1, x2, y2) and returns its :class:`PathKind` code (NONE when there is none)."""
+def _strongest(pr, fc, fprism, graph, tag, anc, i, j, opts, cl, cq, best, scratch):
+    """Strongest clear indirect path of tag i → anchor j (module docstring): fills ``best`` =
+    (metric, length, loss, x1, y1, x2, y2) and returns its :class:`PathKind` code (NONE when there
+    is none)."""
     tx, ty, tz, ax, ay, az = tag[0], tag[1], tag[2], anc[0], anc[1], anc[2]
     _candidates(fc, tx, ty, tz, ax, ay, az, opts.max_range_m, cl, cq)
     best[:] = np.nan
@@ -230,18 +232,15 @@ def _strongest(pr, fc, fprism, graph, tag, anc, opts, cl, cq, best, scratch):
         front_distances(fc, tx, ty, scratch.front_t)
         front_distances(fc, ax, ay, scratch.front_a)
     if opts.diffraction:
-        m = best_diffraction(
-            pr, fc, tag, anc, opts, best_m, best, scratch.edges, scratch.front_t, scratch.front_a
-        )
         m = best_geodesic(
-            pr, fc, graph.length_m, graph.next_hop, tag, anc, opts, m, best,
-            scratch.front_t, scratch.front_a, scratch.vis_t, scratch.vis_a, scratch.chain,
+            pr, fc, graph.next_hop, tag, anc, opts, best_m, best, scratch.front_t,
+            scratch.tail[j], scratch.last[j], scratch.key, scratch.chain,
         )  # fmt: skip
         if m < best_m:
             best_m, kind = m, _K_DIFF
     if opts.max_bounces >= 2:
         m = best_double_reflection(
-            pr, fc, fprism, tag, anc, opts, best_m, best, scratch.front_t, scratch.front_a
+            pr, fc, fprism, tag, anc, opts, best_m, best, scratch.front_t, scratch.front_a, scratch.faces
         )
         if m < best_m:
             best_m, kind = m, _K_R2
@@ -251,11 +250,11 @@ def _strongest(pr, fc, fprism, graph, tag, anc, opts, cl, cq, best, scratch):
 
 
 @njit(cache=True)
-def _indirect(pr, fc, fprism, graph, tag, anc, opts, cl, cq, best, scratch):
+def _indirect(pr, fc, fprism, graph, tag, anc, i, j, opts, cl, cq, best, scratch):
     """NLOS-hard path of a blocked link: the paper's shortest single bounce, or the strongest
     path of the extended search; returns its :class:`PathKind` (``best`` as in :func:`_strongest`)."""
     if opts.max_bounces >= 2 or opts.diffraction:
-        return _strongest(pr, fc, fprism, graph, tag, anc, opts, cl, cq, best, scratch)
+        return _strongest(pr, fc, fprism, graph, tag, anc, i, j, opts, cl, cq, best, scratch)
     best[:] = np.nan
     f = _best_bounce(pr, fc, tag[0], tag[1], tag[2], anc[0], anc[1], anc[2], opts.max_range_m, cl, cq)
     if f < 0:
@@ -275,8 +274,17 @@ def _trace_kernel(pr, fc, fprism, graph, tags, anchors, opts, cls, dist, path, c
     cq = np.empty((fc.shape[0], 3))
     best = np.empty(7)
     nf = fc.shape[0]
-    scratch = Scratch(np.empty(nf), np.empty(nf), np.empty((3 * nf, 9)), np.empty(nf, dtype=np.bool_),
-                      np.empty(nf, dtype=np.bool_), np.empty((nf + 2, 2)))  # fmt: skip
+    m = anchors.shape[0]
+    tail, last = np.full((m, nf), np.inf), np.full((m, nf), -1, dtype=np.int64)
+    scratch = Scratch(np.empty(nf), np.empty(nf), tail, last, np.empty(nf), np.empty((nf + 2, 2)),
+                      np.empty(nf, dtype=np.int64))  # fmt: skip
+    if opts.diffraction:
+        seen = np.empty(nf, dtype=np.bool_)
+        for j in range(m):
+            ax, ay = anchors[j, 0], anchors[j, 1]
+            front_distances(fc, ax, ay, scratch.front_a)
+            visible_corners(pr, fc, scratch.front_a, ax, ay, seen)
+            anchor_tail(fc, graph.length_m, seen, ax, ay, scratch.tail[j], scratch.last[j])
     for i in range(tags.shape[0]):
         tx, ty, tz = tags[i, 0], tags[i, 1], tags[i, 2]
         for j in range(anchors.shape[0]):
@@ -298,7 +306,7 @@ def _trace_kernel(pr, fc, fprism, graph, tags, anchors, opts, cls, dist, path, c
                 path[i, j] = d
                 loss[i, j] = 0.0
                 continue
-            k = _indirect(pr, fc, fprism, graph, tags[i], anchors[j], opts, cl, cq, best, scratch)
+            k = _indirect(pr, fc, fprism, graph, tags[i], anchors[j], i, j, opts, cl, cq, best, scratch)
             if k != _K_NONE:
                 cls[i, j] = _HARD
                 kind[i, j] = k
