@@ -82,3 +82,16 @@ def test_aloha_loses_ranges_as_the_load_grows(tmp_path):
     expect = (1 - 2 * 10.0 * airtime) ** 3
     assert 1 - four["fleet"]["loss_rate"] == pytest.approx(expect, abs=0.05)
     assert four["analytic"]["success"] == pytest.approx(pytest.approx(2.718281828 ** (-2 * 4 * 10 * airtime)))
+
+
+def test_capacity_figure_is_deterministic(tmp_path):
+    from forktrack.report.capacity import plot_capacity
+
+    path, _ = fleet_scenario_file(tmp_path, n=2, mode="tdma", tdma={"slots": 1, "slot_ms": 5.0})
+    s = run_fleet_campaign(str(path), runs=1, seed=1, counts=(1, 2), modes=("tdma", "aloha"))
+    assert s["schemes"]["tdma"]["2"]["analytic"]["update_rate_hz"] == pytest.approx(5.0)
+    a = plot_capacity(s, tmp_path / "a" / "cap")
+    b = plot_capacity(s, tmp_path / "b" / "cap")
+    for x, y in zip(a, b, strict=True):
+        assert x.read_bytes() == y.read_bytes()
+    assert {p.suffix for p in a} == {".png", ".svg"}
