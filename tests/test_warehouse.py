@@ -1,5 +1,6 @@
 """Parametric warehouse: layout arithmetic, loadable output, one-line errors for bad input."""
 
+import numpy as np
 import pytest
 import yaml
 
@@ -68,3 +69,20 @@ def test_racks_that_do_not_fit_name_the_option(tmp_path, capsys):
     assert rc == 2 and "--bay-width" in capsys.readouterr().err
     rc = main(["scenario", "warehouse", "--out", str(out), "--rack-height", "15"])
     assert rc == 2 and "--rack-height" in capsys.readouterr().err
+
+
+def test_anchor_spacing_cuts_runs_into_equal_parts():
+    from forktrack.buildings.warehouse_routes import rack_end_anchors
+
+    lay = generate_layout(WarehouseSpec(length_m=50, width_m=30, aisles=4, dock_depth_m=8))
+    ((x0, x1),) = lay.run_x
+    assert (x0, x1) == pytest.approx((8.15, 8.15 + 14 * 2.7))
+    ends = rack_end_anchors(lay, 8.0)
+    spaced = rack_end_anchors(lay, 8.0, spacing_m=10.0)  # 37.8 m -> 4 parts of 9.45 m
+    assert len(ends) == 2 * 4 and len(spaced) == 5 * 4
+    xs = sorted({round(a[0], 9) for a in spaced})
+    assert np.diff(xs) == pytest.approx([9.45] * 4)
+    # alternating sides of the aisle, 0.1 m inside its edge
+    first = [a for a in spaced if abs(a[1] - lay.aisle_y[0]) < 2]
+    offsets = [round(a[1] - lay.aisle_y[0], 6) for a in sorted(first)]
+    assert offsets == [-1.425, 1.425, -1.425, 1.425, -1.425]

@@ -465,6 +465,9 @@ def scenario_warehouse_cmd(
     anchors: Annotated[str, typer.Option("--anchors", help="rack_ends | grid.")] = "rack_ends",
     anchor_grid: Annotated[str, typer.Option("--anchor-grid", help="Grid NXxNY for --anchors grid.")] = "8x4",
     anchor_height: Annotated[float, typer.Option("--anchor-height", help="Anchor height [m].")] = 8.0,
+    anchor_spacing: Annotated[
+        float | None, typer.Option("--anchor-spacing", help="rack_ends: also along the runs every <= S m.")
+    ] = None,
     trucks: Annotated[int, typer.Option("--trucks", help="Trucks with generated routes.")] = 20,
     route_kind: Annotated[str, typer.Option("--route-kind", help="pick | dock | mixed.")] = "mixed",
     max_range: Annotated[float, typer.Option("--max-range", help="UWB max range [m].")] = 30.0,
@@ -482,9 +485,10 @@ def scenario_warehouse_cmd(
                 aisles=aisles, bay_width_m=bay_width, frame_depth_m=frame_depth, flue_m=flue,
                 rack_height_m=rack_height, levels=levels, bays_per_run=bays_per_run, dock_depth_m=dock_depth,
                 granularity=granularity)  # fmt: skip
+    placement = dict(placement=anchors, grid=(nx, ny), height_m=anchor_height, spacing_m=anchor_spacing)
     info = write_warehouse(
-        out, spec, {"placement": anchors, "grid": (nx, ny), "height_m": anchor_height},
-        {"trucks": trucks, "kind": route_kind, "seed": seed}, max_range_m=max_range, name=name,
+        out, spec, placement, {"trucks": trucks, "kind": route_kind, "seed": seed}, max_range_m=max_range,
+        name=name,
     )  # fmt: skip
     typer.echo(
         f"wrote {out}: {info['aisles']} aisles of {info['aisle_width_m']:g} m, {info['racks']} rack boxes, "

@@ -6,7 +6,8 @@
   floor; the ny rows hang above ny aisle centre lines chosen evenly among the aisles (an anchor is
   never inside a rack box).
 - ``rack_ends``: at both ends of every rack run of every aisle, on the rack-end upright at the
-  aisle's edge, alternating sides: 2 · n_aisles · n_runs anchors, plus ``dock`` anchors on the
+  aisle's edge, alternating sides: 2 · n_aisles · n_runs anchors (more with a spacing along the
+  runs), plus ``dock`` anchors on the
   dock wall (the run-start anchors all stand on one line x = const, a degenerate geometry for a
   tag in the dock zone).
 
@@ -23,6 +24,8 @@ transverse corridors x = x_c (dock staging zone, cross-aisles, rear end aisle). 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .warehouse import Layout
@@ -38,10 +41,17 @@ def grid_anchors(layout: Layout, nx: int, ny: int, z_m: float) -> list[tuple[flo
     return [(x, y, z_m) for y in rows for x in xs]
 
 
-def rack_end_anchors(layout: Layout, z_m: float) -> list[tuple[float, float, float]]:
+def rack_end_anchors(
+    layout: Layout, z_m: float, spacing_m: float | None = None
+) -> list[tuple[float, float, float]]:
     """An anchor at both ends of every rack run of every aisle, on the rack-end upright at the
-    aisle's edge (0.1 m inside the aisle), alternating between the aisle's two sides."""
-    ends = sorted({x for run in layout.run_x for x in run})
+    aisle's edge (0.1 m inside the aisle), alternating between the aisle's two sides; with
+    ``spacing_m`` also on the uprights between, the run cut into ⌈length / spacing⌉ equal parts."""
+    ends: set[float] = set()
+    for x0, x1 in layout.run_x:
+        parts = math.ceil((x1 - x0) / spacing_m - 1e-9) if spacing_m else 1
+        ends.update(x0 + i * (x1 - x0) / parts for i in range(parts + 1))
+    ends = sorted(ends)
     half = layout.spec.aisle_m / 2 - 0.1
     return [(x, y + (half if (i + k) % 2 else -half), z_m)
             for k, y in enumerate(layout.aisle_y) for i, x in enumerate(ends)]  # fmt: skip

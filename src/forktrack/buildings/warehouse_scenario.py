@@ -28,6 +28,7 @@ class WarehouseAnchors(BaseModel):
     grid: tuple[Annotated[int, Field(ge=1)], Annotated[int, Field(ge=1)]] = (8, 4)
     height_m: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 8.0
     dock: Annotated[int, Field(ge=0)] = 4
+    spacing_m: Annotated[float, Field(ge=2.0, allow_inf_nan=False)] | None = None
 
 
 class WarehouseFleet(BaseModel):
@@ -78,7 +79,7 @@ def warehouse_scenario(
     if anchors.placement == "grid":
         xyz = grid_anchors(layout, anchors.grid[0], anchors.grid[1], anchors.height_m)
     else:
-        xyz = rack_end_anchors(layout, anchors.height_m)
+        xyz = rack_end_anchors(layout, anchors.height_m, anchors.spacing_m)
         xyz += dock_wall_anchors(layout, anchors.dock, anchors.height_m)
     trucks = [_truck(layout, fleet, i) for i in range(fleet.trucks)]
     t = spec.wall_thickness_m

@@ -22,6 +22,7 @@ from ..simulation import check_route_inside
 #: model field → command-line option (the error names what the user typed)
 OPTION_OF = {
     "placement": "--anchors",
+    "spacing_m": "--anchor-spacing",
     "grid": "--anchor-grid",
     "height_m": "--height",
     "trucks": "--trucks",
