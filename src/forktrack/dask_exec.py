@@ -14,6 +14,7 @@ every worker needs forktrack installed and the scenario files at the same paths)
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import Callable, Iterator, Sequence
 
@@ -37,7 +38,8 @@ def _client(address: str):
                 raise ForktrackError(f"expected local or local:N, got {address!r}", field="--dask") from None
             if n < 1:
                 raise ForktrackError(f"needs at least 1 worker, got {n}", field="--dask")
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR)  # fmt: skip
         return Client(cluster), cluster
     try:
         return Client(address, timeout="20s"), None
