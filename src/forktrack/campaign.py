@@ -190,7 +190,10 @@ def evaluate_config(
         ranges, evidence = _oracle_inputs(run, ranges, bias_correction)
     elif strategy is not None and strategy.evidence_required:
         ranges, evidence, cls_counts = _classifier_inputs(run, ranges, bias_correction, cache)
-    est = run_locator(run.anchors, ranges, run.imu, run.flow, config, cfg, evidence=evidence)
+    est = run_locator(
+        run.anchors, ranges, run.imu, run.flow, config, cfg, evidence=evidence,
+        odom=getattr(run, "odom", None),
+    )  # fmt: skip
     truth = run.truth
     at = est.sensor == int(ObsKind.RANGE)
     t, x, y = est.t_s[at], est.x_m[at], est.y_m[at]

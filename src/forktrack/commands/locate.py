@@ -36,7 +36,9 @@ from ..io.atomic import atomic_write_text
 from ..io.run_dir import RunInputs, read_run_dir, read_streams
 from ..metrics import RunMetrics, heading_errors, position_errors
 
-SENSOR_LABELS = {int(ObsKind.RANGE): "uwb", int(ObsKind.IMU): "imu", int(ObsKind.FLOW): "flow"}
+SENSOR_LABELS = {
+    int(ObsKind.RANGE): "uwb", int(ObsKind.IMU): "imu", int(ObsKind.FLOW): "flow", int(ObsKind.ODOM): "odom"
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -91,7 +93,8 @@ def _check_config(config: str, inputs: RunInputs) -> None:
     if strategy is not None and strategy.evidence_required:
         reason = f"configuration {config!r} needs per-range NLOS evidence from a classifier"
         raise ForktrackError(reason, field="--config")
-    for sensor, stream in (("imu", inputs.imu), ("flow", inputs.flow)):
+    odom = getattr(inputs, "odom", None)
+    for sensor, stream in (("imu", inputs.imu), ("flow", inputs.flow), ("odom", odom)):
         if sensor in sensors and stream is None:
             raise ForktrackError(
                 f"configuration {config!r} needs {sensor} data (give --{sensor})", field="--config"
@@ -143,8 +146,9 @@ def locate(
     prof = _profile_for(inputs, profile, bias_correction)
     ranges = correct_range_bias(inputs.ranges, prof) if prof is not None else inputs.ranges
     est = run_locator(
-        inputs.anchors, ranges, inputs.imu, inputs.flow, config, cfg, init_window_s=init_window_s
-    )
+        inputs.anchors, ranges, inputs.imu, inputs.flow, config, cfg, init_window_s=init_window_s,
+        odom=getattr(inputs, "odom", None),
+    )  # fmt: skip
     if len(est) == 0:
         raise DataError(
             "the locator never initialised: no window of usable ranges ever covered 3 anchors "
