@@ -153,6 +153,9 @@ def locate_cmd(
         float | None,
         typer.Option("--init-window", min=0.0, help="Initialisation window [s] (default: from range rate)."),
     ] = None,
+    smooth: Annotated[
+        bool, typer.Option("--smooth", help="Also write the RTS-smoothed track (estimate_smoothed.csv).")
+    ] = False,
 ) -> None:
     """Run the IEKF locator on a simulated run, a ROS bag / MCAP, or CSV logs; write estimate.csv."""
     from .commands.locate import Geometry, LogPaths, is_bag, load_inputs, locate
@@ -187,6 +190,7 @@ def locate_cmd(
         bias_correction=not no_bias_correction,
         bag_out=bag_out,
         init_window_s=init_window,
+        smooth=smooth,
     )
     summary = inputs.report.summary()
     if summary != "nothing read":

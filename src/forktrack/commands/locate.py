@@ -134,6 +134,7 @@ def locate(
     bias_correction: bool,
     bag_out: Path | None = None,
     init_window_s: float | None = None,
+    smooth: bool = False,
 ) -> dict:
     """Run the locator on ``inputs`` and write estimate.csv and locate.json to ``out`` (and, with
     ``bag_out``, the inputs plus ``/gtec/kfpos`` estimates to a bag)."""
@@ -147,7 +148,7 @@ def locate(
     ranges = correct_range_bias(inputs.ranges, prof) if prof is not None else inputs.ranges
     est = run_locator(
         inputs.anchors, ranges, inputs.imu, inputs.flow, config, cfg, init_window_s=init_window_s,
-        odom=getattr(inputs, "odom", None),
+        odom=getattr(inputs, "odom", None), keep_covariance=smooth,
     )  # fmt: skip
     if len(est) == 0:
         raise DataError(
@@ -165,8 +166,16 @@ def locate(
         "notes": inputs.report.notes,
         "metrics": metrics_of(est, inputs, config),
     }
+    smoothed = None
+    if smooth:
+        from ..estimation.smoother import smooth as rts_smooth
+
+        smoothed = rts_smooth(est)
+        result["smoothed_metrics"] = metrics_of(smoothed, inputs, config)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "estimate.csv", estimate_csv_text(est))
+    if smoothed is not None:
+        atomic_write_text(out / "estimate_smoothed.csv", estimate_csv_text(smoothed))
     atomic_write_text(out / "locate.json", json.dumps(result, indent=2, default=_json_default) + "\n")
     if bag_out is not None:
         from ..io.rosbag_write import content_of_inputs, write_bag

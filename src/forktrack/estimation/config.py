@@ -69,7 +69,6 @@ _POSITIVE = (
     "init_velocity_sigma_mps",
     "init_accel_sigma_mps2",
     "init_yaw_rate_sigma_radps",
-    "range_bias_sigma_m",
 )
 
 
@@ -96,8 +95,6 @@ class LocatorConfig:
     init_velocity_sigma_mps: float = 2.0  #: initial σ of vx, vy [m/s]
     init_accel_sigma_mps2: float = 1.0  #: initial σ of ax, ay [m/s²]
     init_yaw_rate_sigma_radps: float = 0.5  #: initial σ of ω [rad/s]
-    range_bias_sigma_m: float = 0.3  #: prior σ of the common range offset b [m] (estimate_range_bias)
-    range_bias_rw_density: float = 1e-4  #: random-walk spectral density of b [m²/s]
     max_iter: int = 50  #: IEKF iteration limit (paper §5)
     tol: float = 1e-4  #: IEKF stop: relative decrease of Γ (paper §5 "minimum cost goal")
     unknown_anchor: str = "error"  #: "error" (DataError) or "skip" (drop and count)
@@ -111,9 +108,5 @@ class LocatorConfig:
         for name in _POSITIVE:
             if not getattr(self, name) > 0:
                 raise ForktrackError(f"must be > 0, got {getattr(self, name)}", field=name)
-        if not self.range_bias_rw_density >= 0:
-            raise ForktrackError(
-                f"must be >= 0, got {self.range_bias_rw_density}", field="range_bias_rw_density"
-            )
         if self.max_iter < 1:
             raise ForktrackError(f"must be >= 1, got {self.max_iter}", field="max_iter")

@@ -1,0 +1,121 @@
+"""Rauch–Tung–Striebel smoothing of a filter pass (``forktrack locate --smooth``).
+
+The motion model is linear (:mod:`forktrack.estimation.motion`: x⁻ = F(dt) x, P⁻ = F P Fᵀ + Q(dt)),
+so the smoother needs only the filter's posteriors (x_k, P_k) and the stamps: between output
+rows k and k+1 (dt = t_{k+1} − t_k ≥ 0; F = I and Q = 0 for dt = 0, events sharing a stamp)
+
+    x⁻_{k+1} = F x_k,   P⁻_{k+1} = F P_k Fᵀ + Q
+    C_k = P_k Fᵀ (P⁻_{k+1})⁻¹                      (a Cholesky solve, no inverse)
+    xˢ_k = x_k + C_k (xˢ_{k+1} − x⁻_{k+1})         (θ difference wrapped to (−π, π])
+    Pˢ_k = P_k + C_k (Pˢ_{k+1} − P⁻_{k+1}) C_kᵀ
+
+backwards from xˢ_N = x_N. Every configuration works, robust ones included: what the update did
+with each range (rejected, down-weighted, IRLS) is in the posteriors. For a linear-Gaussian
+problem the result is the batch least-squares solution over the whole pass (tests/test_smoother.py).
+The estimate must carry its full covariances (``run_locator(..., keep_covariance=True)``) and the
+process noise it was run with (``Estimate.process_noise``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from numba import njit
+
+from forktrack.errors import ForktrackError
+from forktrack.estimation.iekf import chol_solve, cholesky
+from forktrack.estimation.locator import Estimate
+from forktrack.estimation.motion import N_STATE, predict_inplace, wrap_angle
+
+
+@njit(cache=True, error_model="numpy")
+def rts_kernel(t, x, P, q_lin, q_ang, xs, Ps):
+    """Backward RTS pass over posteriors x (n, 8), P (n, 8, 8) at stamps t (n,) into xs, Ps.
+    Returns the number of steps whose predicted covariance was not positive definite (those
+    rows keep their filtered values)."""
+    n = t.shape[0]
+    n_bad = 0
+    xs[n - 1] = x[n - 1]
+    Ps[n - 1] = P[n - 1]
+    xp = np.zeros(N_STATE)
+    Pp = np.zeros((N_STATE, N_STATE))
+    FP = np.zeros((N_STATE, N_STATE))
+    L = np.zeros((N_STATE, N_STATE))
+    C = np.zeros((N_STATE, N_STATE))
+    col = np.zeros(N_STATE)
+    d = np.zeros(N_STATE)
+    D = np.zeros((N_STATE, N_STATE))
+    for k in range(n - 2, -1, -1):
+        dt = t[k + 1] - t[k]
+        xp[:] = x[k]
+        Pp[:, :] = P[k]
+        if dt > 0.0:
+            predict_inplace(xp, Pp, dt, q_lin, q_ang)
+        # F P_k: apply F to the rows of P_k (predict with zero noise on P_k's columns)
+        FP[:, :] = P[k]
+        for j in range(N_STATE):
+            for p in range(2):
+                FP[p, j] += dt * FP[p + 2, j] + 0.5 * dt * dt * FP[p + 4, j]
+                FP[p + 2, j] += dt * FP[p + 4, j]
+            FP[6, j] += dt * FP[7, j]
+        if not cholesky(Pp, L, N_STATE):
+            xs[k] = x[k]
+            Ps[k] = P[k]
+            n_bad += 1
+            continue
+        # C_kᵀ = (P⁻)⁻¹ F P_k, column by column
+        for j in range(N_STATE):
+            for i in range(N_STATE):
+                col[i] = FP[i, j]
+            chol_solve(L, N_STATE, col, col)
+            for i in range(N_STATE):
+                C[j, i] = col[i]
+        for i in range(N_STATE):
+            d[i] = xs[k + 1, i] - xp[i]
+        d[6] = wrap_angle(d[6])
+        for i in range(N_STATE):
+            s = x[k, i]
+            for j in range(N_STATE):
+                s += C[i, j] * d[j]
+            xs[k, i] = s
+        xs[k, 6] = wrap_angle(xs[k, 6])
+        for i in range(N_STATE):
+            for j in range(N_STATE):
+                D[i, j] = Ps[k + 1, i, j] - Pp[i, j]
+        for i in range(N_STATE):
+            for j in range(N_STATE):
+                s = P[k, i, j]
+                for a in range(N_STATE):
+                    ca = C[i, a]
+                    for b in range(N_STATE):
+                        s += ca * D[a, b] * C[j, b]
+                Ps[k, i, j] = s
+        for i in range(N_STATE):
+            for j in range(i + 1, N_STATE):
+                v = 0.5 * (Ps[k, i, j] + Ps[k, j, i])
+                Ps[k, i, j] = v
+                Ps[k, j, i] = v
+    return n_bad
+
+
+def smooth(est: Estimate) -> Estimate:
+    """The RTS-smoothed estimate (same rows; state, covariances, position and yaw columns
+    replaced; ``counts['smoother_not_pd']`` steps skipped for a non-positive-definite prior)."""
+    if est.P is None or est.process_noise is None:
+        reason = "smoothing needs the filter's covariances: run_locator(..., keep_covariance=True)"
+        raise ForktrackError(reason)
+    n = len(est)
+    if n == 0:
+        return est
+    x = np.ascontiguousarray(est.state, float)
+    P = np.ascontiguousarray(est.P, float)
+    xs = np.zeros_like(x)
+    Ps = np.zeros_like(P)
+    q_lin, q_ang = est.process_noise
+    n_bad = rts_kernel(np.ascontiguousarray(est.t_s, float), x, P, float(q_lin), float(q_ang), xs, Ps)
+    counts = dict(est.counts, smoother_not_pd=int(n_bad))
+    return dataclasses.replace(
+        est, state=xs, P=Ps, x_m=xs[:, 0].copy(), y_m=xs[:, 1].copy(), yaw_rad=xs[:, 6].copy(),
+        cov_xx=Ps[:, 0, 0].copy(), cov_xy=Ps[:, 0, 1].copy(), cov_yy=Ps[:, 1, 1].copy(), counts=counts,
+    )  # fmt: skip
