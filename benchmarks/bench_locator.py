@@ -57,15 +57,26 @@ def circle_ranges(anchors: Anchors, n_batches: int, seed: int = 1) -> RangeStrea
     )  # fmt: skip
 
 
-def time_locator(anchors: Anchors, ranges: RangeStream, repeats: int = 5) -> tuple[float, float]:
+def time_locator(
+    anchors: Anchors, ranges: RangeStream, repeats: int = 5, config: str = "uwb"
+) -> tuple[float, float]:
     """(updates/s, mean IEKF iterations) of run_locator, best of ``repeats``."""
     cfg = LocatorConfig(range_sigma_m=SIGMA_M, tag_z_m=TAG_Z_M)
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
-        est = run_locator(anchors, ranges, None, None, "uwb", cfg)
+        est = run_locator(anchors, ranges, None, None, config, cfg)
         best = min(best, time.perf_counter() - t0)
     return (len(est) - 1) / best, float(np.mean(est.iterations[1:]))
+
+
+def asynchronous(ranges: RangeStream) -> RangeStream:
+    """The same ranges as a round-robin tag gives them: one anchor per stamp (1 ms apart)."""
+    m = int(np.count_nonzero(ranges.seq == ranges.seq[0]))
+    t = ranges.t_s + np.tile(np.arange(m) * 1e-3, len(ranges) // m)
+    return RangeStream(
+        t, ranges.anchor_id, ranges.range_m, ranges.rss_dbm, np.arange(len(ranges)), ranges.link_class
+    )
 
 
 def np_range_h(x: np.ndarray, a: np.ndarray, tag_z: float) -> np.ndarray:
@@ -116,6 +127,10 @@ def main() -> None:
     print(f"  forktrack run_locator : {rate:12,.0f} updates/s")
     print(f"  filterpy EKF          : {rate_fp:12,.0f} updates/s")
     print(f"  ratio                 : {rate / rate_fp:12,.1f} x")
+    rate_nlos, it_nlos = time_locator(a4, rng4, config="uwb+nlos")
+    print(f"  forktrack uwb+nlos    : {rate_nlos:12,.0f} updates/s (mean {it_nlos:.2f} linearisations)")
+    rate_1, it_1 = time_locator(a4, asynchronous(rng4))
+    print(f"  single-range updates  : {rate_1:12,.0f} updates/s (one anchor per stamp, mean {it_1:.2f})")
     print("\ncost vs number of anchors (20,000 cycles)")
     print(f"  {'anchors':>8} {'updates/s':>12} {'µs/update':>10} {'iters':>6}")
     for n in (4, 8, 16, 32):

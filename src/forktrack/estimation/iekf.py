@@ -105,6 +105,21 @@ def resolve_model(table, code, consts):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def model_functions(table):
+    """The registry's model functions as a native list: indexing it per event costs nothing,
+    where indexing the registry's typed list costs ~1 µs (boxing), so loops take this once."""
+    return [table.fns[i] for i in range(len(table.fns))]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def resolve_with(fns, table, code, consts):
+    """:func:`resolve_model` with the functions of :func:`model_functions`."""
+    return Model(
+        fns[code], table.cols[code], table.ncols[code], table.angles[code], table.nangles[code], consts
+    )
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def residual(mdl, j, v):
     """Residual component j of ``y − h``; the model's angle components wrapped to (−π, π]."""
     for a in range(mdl.nangles):

@@ -46,7 +46,13 @@ from forktrack.estimation.models import ObsKind, flow_from_px4, registry
 from forktrack.estimation.models.odom import odom_rows
 from forktrack.estimation.motion import N_STATE, StateIndex
 from forktrack.estimation.robust import RangeStatus, robust_params
-from forktrack.estimation.step import FilterSettings, FilterState, MeasTable, event_step, make_step_buffers
+from forktrack.estimation.step import (
+    FilterSettings,
+    FilterState,
+    MeasTable,
+    make_step_buffers,
+    single_event_step,
+)
 from forktrack.streams import (
     Anchors,
     FlowStream,
@@ -203,7 +209,7 @@ class OnlineLocator:
         )
         code = registry.model_code(registry.sensor(name).model)
         rp = robust_params(self.strategy, self.cfg.robust, p_soft is not None)
-        res = event_step(
+        res = single_event_step(
             registry.model_table(), self._consts, code, float(t), 0, m, tab, self._fs, self._st, rp, self._buf
         )
         if name == "uwb":

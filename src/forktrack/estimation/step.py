@@ -27,7 +27,14 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
-from forktrack.estimation.iekf import IekfSettings, Measurement, iekf_kernel, make_work, resolve_model
+from forktrack.estimation.iekf import (
+    IekfSettings,
+    Measurement,
+    iekf_kernel,
+    make_work,
+    model_functions,
+    resolve_with,
+)
 from forktrack.estimation.models.builtin import ObsKind
 from forktrack.estimation.motion import N_STATE, predict_inplace
 from forktrack.estimation.robust import DOWNWEIGHT_LEVEL, ST_USED, make_scratch, robust_range_update
@@ -42,6 +49,7 @@ __all__ = [
     "event_step",
     "make_step_buffers",
     "run_events",
+    "single_event_step",
 ]
 
 RANGE_CODE = int(ObsKind.RANGE)
@@ -67,8 +75,9 @@ def make_step_buffers(max_m, aux_width):
 
 
 @njit(cache=True, error_model="numpy")
-def event_step(table, consts, code, t_ev, s, m, tab, fs, st, rp, buf):
-    """Predict to ``t_ev`` and update with components ``s:s+m`` of ``tab`` (model ``code``).
+def event_step(table, fns, consts, code, t_ev, s, m, tab, fs, st, rp, buf):
+    """Predict to ``t_ev`` and update with components ``s:s+m`` of ``tab`` (model ``code``;
+    ``fns`` = :func:`~forktrack.estimation.iekf.model_functions` of ``table``).
 
     Returns ``(iterations, converged, nis, rejected, downweighted)``."""
     x, P = st.x, st.P
@@ -76,7 +85,7 @@ def event_step(table, consts, code, t_ev, s, m, tab, fs, st, rp, buf):
     if dt > 0.0:
         predict_inplace(x, P, dt, fs.q_lin, fs.q_ang)
         st.t[0] = t_ev
-    mdl = resolve_model(table, code, consts[code])
+    mdl = resolve_with(fns, table, code, consts[code])
     meas = Measurement(tab.y[s : s + m], tab.var[s : s + m], tab.aux[s : s + m], m)
     nrej = 0
     ndown = 0
@@ -121,11 +130,12 @@ def event_step(table, consts, code, t_ev, s, m, tab, fs, st, rp, buf):
 def run_events(table, consts, ev, tab, fs, st, rp, track, max_m):
     """The batch loop: :func:`event_step` for every event, output row e + 1 of ``track``."""
     buf = make_step_buffers(max_m, tab.aux.shape[1])
+    fns = model_functions(table)
     keep_P = track.P_full.shape[0] > 0
     for e in range(ev.code.shape[0]):
         c = ev.code[e]
         it, conv, nis, nrej, ndown = event_step(
-            table, consts, c, ev.t[e], ev.start[e], ev.count[e], tab, fs, st, rp, buf
+            table, fns, consts, c, ev.t[e], ev.start[e], ev.count[e], tab, fs, st, rp, buf
         )
         r = e + 1
         x, P = st.x, st.P
@@ -142,3 +152,9 @@ def run_events(table, consts, ev, tab, fs, st, rp, track, max_m):
         track.down[r] = ndown
         if keep_P:
             track.P_full[r, :, :] = P
+
+
+@njit(cache=True, error_model="numpy")
+def single_event_step(table, consts, code, t_ev, s, m, tab, fs, st, rp, buf):
+    """:func:`event_step` for one event from Python (the online locator)."""
+    return event_step(table, model_functions(table), consts, code, t_ev, s, m, tab, fs, st, rp, buf)
