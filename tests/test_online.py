@@ -63,3 +63,15 @@ def test_online_init_late_and_unknown_anchor(run_b):
     assert loc.add_flow(0.3, 0.0, 0.0, 0.0, 0.5, 0.05, 200) == Step.SKIPPED  # flow not in "uwb+imu"
     loc.reset()
     assert not loc.initialised and loc.add_imu(0.0, 0.0, 0.0, 0.0, 0.0) == Step.SKIPPED
+
+
+def test_ros_settings_accept_robust_configs():
+    from forktrack.errors import ForktrackError
+    from forktrack.ros.pipeline import Settings
+
+    s = Settings(config="uwb+imu+flow+nlos")
+    s.validate()
+    assert set(s.topic_candidates()) >= {"uwb", "imu", "flow"}
+    for bad in ("uwb+cls", "uwb+bogus", "imu"):
+        with pytest.raises(ForktrackError):
+            Settings(config=bad).validate()
