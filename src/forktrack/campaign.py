@@ -197,7 +197,10 @@ def evaluate_config(
         ranges, evidence = _oracle_inputs(run, ranges, bias_correction)
     elif strategy is not None and strategy.evidence_required:
         ranges, evidence, cls_counts = _classifier_inputs(run, ranges, bias_correction, cache)
-    est = run_locator(run.anchors, ranges, run.imu, run.flow, config, cfg, evidence=evidence)
+    est = run_locator(
+        run.anchors, ranges, run.imu, run.flow, config, cfg, evidence=evidence,
+        odom=getattr(run, "odom", None),
+    )  # fmt: skip
     if not np.any(est.sensor == int(ObsKind.RANGE)):
         raise ForktrackError(f"configuration {config!r} never initialised (no UWB cycle with >= 3 ranges)")
     track = Track.from_estimate(est, with_yaw=bool(sensors & HEADING_SENSORS))

@@ -156,6 +156,9 @@ def locate_cmd(
     locator_config: Annotated[
         Path | None, typer.Option("--locator-config", help="Locator YAML (docs/locator-config.md).")
     ] = None,
+    smooth: Annotated[
+        bool, typer.Option("--smooth", help="Also write the RTS-smoothed track (estimate_smoothed.csv).")
+    ] = False,
 ) -> None:
     """Run the IEKF locator on a simulated run, a ROS bag / MCAP, or CSV logs; write estimate.csv."""
     from .commands.locate import Geometry, LogPaths, is_bag, load_inputs, locate
@@ -194,6 +197,7 @@ def locate_cmd(
         bag_out=bag_out,
         init_window_s=init_window,
         locator_section=section,
+        smooth=smooth,
     )
     summary = inputs.report.summary()
     if summary != "nothing read":

@@ -43,7 +43,9 @@ from ..locator_config import apply_section, config_dict, with_geometry
 
 #: the ``kind`` key of locate.json (what ``forktrack compare`` recognises)
 LOCATE_KIND = "forktrack-locate"
-SENSOR_LABELS = {int(ObsKind.RANGE): "uwb", int(ObsKind.IMU): "imu", int(ObsKind.FLOW): "flow"}
+SENSOR_LABELS = {
+    int(ObsKind.RANGE): "uwb", int(ObsKind.IMU): "imu", int(ObsKind.FLOW): "flow", int(ObsKind.ODOM): "odom"
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -119,7 +121,8 @@ def _check_config(config: str, inputs: RunInputs) -> None:
     if strategy is not None and strategy.evidence_required:
         reason = f"configuration {config!r} needs per-range NLOS evidence from a classifier"
         raise ForktrackError(reason, field="--config")
-    for sensor, stream in (("imu", inputs.imu), ("flow", inputs.flow)):
+    odom = getattr(inputs, "odom", None)
+    for sensor, stream in (("imu", inputs.imu), ("flow", inputs.flow), ("odom", odom)):
         if sensor in sensors and stream is None:
             raise ForktrackError(
                 f"configuration {config!r} needs {sensor} data (give --{sensor})", field="--config"
@@ -176,6 +179,7 @@ def locate(
     bag_out: Path | None = None,
     init_window_s: float | None = None,
     locator_section=None,
+    smooth: bool = False,
 ) -> dict:
     """Run the locator on ``inputs`` and write estimate.csv and locate.json to ``out`` (and, with
     ``bag_out``, the inputs plus ``/gtec/kfpos`` estimates to a bag). ``locator_section`` is a
@@ -189,8 +193,9 @@ def locate(
     prof = _profile_for(inputs, profile, bias_correction)
     ranges = correct_range_bias(inputs.ranges, prof) if prof is not None else inputs.ranges
     est = run_locator(
-        inputs.anchors, ranges, inputs.imu, inputs.flow, config, cfg, init_window_s=init_window_s
-    )
+        inputs.anchors, ranges, inputs.imu, inputs.flow, config, cfg, init_window_s=init_window_s,
+        odom=getattr(inputs, "odom", None), keep_covariance=smooth,
+    )  # fmt: skip
     if len(est) == 0:
         raise DataError(
             "the locator never initialised: no window of usable ranges ever covered 3 anchors "
@@ -211,10 +216,21 @@ def locate(
         "notes": inputs.report.notes,
         "metrics": evaluation.metrics_dict() if evaluation is not None else None,
     }
+    smoothed = None
+    if smooth:
+        from ..estimation.smoother import smooth as rts_smooth
+
+        smoothed = rts_smooth(est)
+        scored_s = evaluate_locate(smoothed, inputs, config)
+        if scored_s is not None:
+            result["smoothed_metrics"] = EvaluationResult.of(scored_s, config=f"{config}+smooth",
+                                                             locator=locator).metrics_dict()  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "estimate.csv", estimate_csv_text(est))
     if scored is not None:
         result["figures"] = [p.name for p in write_trajectory_figure(est, inputs, config, out / "trajectory")]
+    if smoothed is not None:
+        atomic_write_text(out / "estimate_smoothed.csv", estimate_csv_text(smoothed))
     atomic_write_text(out / "locate.json", json.dumps(result, indent=2, default=_json_default) + "\n")
     if bag_out is not None:
         from ..io.ros_building import building_cubes_of_meta
