@@ -30,10 +30,6 @@ init_velocity_sigma_mps: 2.0     # [m/s]
 init_accel_sigma_mps2: 1.0       # [m/s²]
 init_yaw_rate_sigma_radps: 0.5   # [rad/s]
 
-# --- common range offset b (only with --estimate-range-bias) ---
-range_bias_sigma_m: 0.3          # prior σ of b [m]
-range_bias_rw_density: 1.0e-4    # random-walk spectral density of b [m²/s]
-
 # --- iterated update (paper §5) ---
 max_iter: 50                     # iteration limit
 tol: 1.0e-4                      # stop when the cost falls by less than this fraction
