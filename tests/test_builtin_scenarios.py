@@ -69,7 +69,7 @@ def test_corridor_survey_classes():
     loaded = load_scenario("corridor")
     scn = loaded.scenario
     anchors = anchors_of(scn)
-    index = {int(a): j for j, a in enumerate(anchors.anchor_id)}
+    index = {a: j for j, a in enumerate(anchors.anchor_id.tolist())}
     profile = effective_profile(scn)
     checked = 0
     for p in scn.survey:

@@ -94,9 +94,12 @@ def test_empty_required_cell_is_an_error(tmp_path):
     assert e.value.field == "line 3, column anchor_id"
 
 
-def test_non_integer_anchor_id(tmp_path):
-    with pytest.raises(DataError, match=r"not an integer: '1\.5'"):
-        read_ranges_csv(ranges_file(tmp_path, "0,1.5,2.0"))
+def test_anchor_ids_are_strings_and_decimal_integers_canonical(tmp_path):
+    rows = ("0,1.5,2.0", "0,3.0,2.0", "0,003,2.0", "0, A3 ,2.0", "0,0x1a2b,2", "0,tag0-anc4,2")
+    p = ranges_file(tmp_path, *rows)
+    ranges, _ = read_ranges_csv(p)
+    assert sorted(ranges.anchor_id.tolist()) == sorted(["1.5", "3", "A3", "0x1a2b", "tag0-anc4"])
+    assert ranges.anchor_id.dtype.kind == "U"
 
 
 def test_unknown_link_class_label(tmp_path):
@@ -176,9 +179,9 @@ def test_trailing_commas_make_an_unnamed_ignored_column(tmp_path):
     assert len(ranges) == 2 and "ranges.csv: ignored columns (unnamed)" in report.notes
 
 
-def test_huge_integer_is_rejected(tmp_path):
-    with pytest.raises(DataError, match="not an integer"):
-        read_ranges_csv(ranges_file(tmp_path, "0,1e300,2"))
+def test_non_integer_seq_is_rejected(tmp_path):
+    with pytest.raises(DataError, match="not an integer: '1e300'"):
+        read_ranges_csv(ranges_file(tmp_path, "0,1,2,1e300", header="t_s,anchor_id,range_m,seq"))
 
 
 def test_seq_is_synthesised_from_equal_stamps(tmp_path):
@@ -208,7 +211,7 @@ def test_bad_ranges_and_stamps_are_skipped_by_reason(tmp_path):
 def test_exact_and_conflicting_duplicates(tmp_path):
     p = ranges_file(tmp_path, "0,1,2.0", "0,2,3.0", "0,1,2.0", "0,1,2.5", "0.1,1,2.1", "0.1,1,2.1")
     ranges, report = read_ranges_csv(p)
-    np.testing.assert_array_equal(ranges.anchor_id, [1, 2, 1])
+    np.testing.assert_array_equal(ranges.anchor_id, ['1', '2', '1'])
     np.testing.assert_array_equal(ranges.range_m, [2.0, 3.0, 2.1])  # the first of each pair kept
     assert report.skipped == {"ranges: exact duplicate": 2, "ranges: conflicting duplicate": 1}
 
@@ -228,7 +231,7 @@ def test_out_of_order_rows_are_sorted_stably_and_counted(tmp_path):
     p = ranges_file(tmp_path, "0.2,1,2.2", "0.0,1,2.0", "0.0,2,3.0", "0.1,1,2.1", "0.3,1,2.3", "0.1,2,3.1")
     ranges, report = read_ranges_csv(p)
     np.testing.assert_array_equal(ranges.t_s, [0.0, 0.0, 0.1, 0.1, 0.2, 0.3])
-    np.testing.assert_array_equal(ranges.anchor_id, [1, 2, 1, 2, 1, 1])  # file order kept on ties
+    np.testing.assert_array_equal(ranges.anchor_id, ['1', '2', '1', '2', '1', '1'])  # file order kept on ties
     np.testing.assert_array_equal(ranges.seq, [0, 0, 1, 1, 2, 3])
     assert report.out_of_order["ranges"] == 4
     assert "ranges.csv: 4 rows out of time order; sorted by time" in report.notes
@@ -254,7 +257,7 @@ def test_gaps_are_reported_not_rejected(tmp_path):
 def test_unknown_anchor_ids_are_skipped_per_id(tmp_path):
     p = ranges_file(tmp_path, "0,1,2", "0,7,3", "0,9,4", "0.1,7,3", "0.1,2,5")
     ranges, report = read_ranges_csv(p, anchor_ids={1, 2, 3})
-    np.testing.assert_array_equal(ranges.anchor_id, [1, 2])
+    np.testing.assert_array_equal(ranges.anchor_id, ['1', '2'])
     assert report.skipped == {"ranges: unknown anchor id 7": 2, "ranges: unknown anchor id 9": 1}
     assert "ranges.csv: 3 ranges skipped for unknown anchor ids [7, 9]" in report.notes
 
@@ -271,7 +274,7 @@ def test_no_range_left_is_an_error(tmp_path):
 
 def test_anchors(tmp_path):
     a = read_anchors_csv(put(tmp_path, "a.csv", "anchor_id,x_m,y_m,z_m,label\n3,1,2,3,door\n1,4,5,6,\n"))
-    np.testing.assert_array_equal(a.anchor_id, [3, 1])
+    np.testing.assert_array_equal(a.anchor_id, ['3', '1'])
     np.testing.assert_array_equal(a.positions(), [[1, 2, 3], [4, 5, 6]])
 
 
@@ -283,9 +286,12 @@ def test_anchors_need_a_height(tmp_path):
 
 def test_duplicate_anchor_id_names_id_and_line(tmp_path):
     p = put(tmp_path, "a.csv", "anchor_id,x_m,y_m,z_m\n1,0,0,3\n2,5,0,3\n# moved\n1,0,5,3\n")
-    with pytest.raises(DataError, match="duplicate anchor id 1 \\(first on line 2\\)") as e:
+    with pytest.raises(DataError, match="anchor id 1 appears with two positions \\(first on line 2\\)") as e:
         read_anchors_csv(p)
-    assert e.value.field == "line 5"
+    assert e.value.field == "line 5, column anchor_id"
+    p = put(tmp_path, "b.csv", "anchor_id,x_m,y_m,z_m\nA3,0,0,3\n2,5,0,3\nA3,0,0,3\n")
+    with pytest.raises(DataError, match="duplicate anchor id A3 \\(first on line 2\\)"):
+        read_anchors_csv(p)
 
 
 def test_anchor_coordinates_must_be_finite(tmp_path):
@@ -406,7 +412,7 @@ def test_round_trip_of_a_simulated_run(run_b):
         assert len(have) == len(want), name
         for col, a in want.columns().items():
             b = getattr(have, col)
-            if name in ("ranges", "flow") and col in type(want).INT_COLUMNS:
+            if name in ("ranges", "flow") and col in type(want).INT_COLUMNS | type(want).ID_COLUMNS:
                 np.testing.assert_array_equal(b, a, err_msg=f"{name}.{col}")
             else:
                 np.testing.assert_allclose(b, a, rtol=1e-9, atol=tol.get(col, 1e-12), err_msg=f"{name}.{col}")

@@ -69,7 +69,7 @@ def test_topics_types_counts_with_rosbags(bag, sim):
     t0, m0 = ranging[0]
     assert t0 == round(run.ranges.t_s[0] * 1e9)
     anchor = m0.anchorId if path.suffix == ".bag" else m0.anchor_id
-    assert anchor == run.ranges.anchor_id[0] and m0.range == round(run.ranges.range_m[0] * 1000)
+    assert str(anchor) == run.ranges.anchor_id[0] and m0.range == round(run.ranges.range_m[0] * 1000)
     assert m0.seq == run.ranges.seq[0] and m0.rss == pytest.approx(run.ranges.rss_dbm[0])
     t1, m1 = imu[3]
     assert m1.header.stamp.sec * 10**9 + m1.header.stamp.nanosec == round(run.imu.t_s[3] * 1e9) == t1
@@ -86,7 +86,7 @@ def test_marker_colours_follow_link_states(bag, sim):
     lc = run.links.link_class
     for k in (0, len(arrays) // 2, len(arrays) - 1):
         for j, m in enumerate(arrays[k].markers):
-            assert m.id == run.anchors.anchor_id[j] and m.header.frame_id == "world"
+            assert str(m.id) == m.text == run.anchors.anchor_id[j] and m.header.frame_id == "world"
             assert m.pose.position.x == run.anchors.x_m[j] and m.type == 3  # CYLINDER
             rgba = (m.color.r, m.color.g, m.color.b, m.color.a)
             assert rgba == pytest.approx(rm.link_rgba(int(lc[k, j])), abs=1e-6)

@@ -19,8 +19,17 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
+from .anchor_ids import canonical_id, natural_sorted
 from .errors import ForktrackError, ScenarioError
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
@@ -72,10 +81,20 @@ class Building(_Model):
         return min(xs), min(ys), max(xs), max(ys)
 
 
-class Anchor(_Model):
-    """A UWB anchor: id (gtec_msgs/Ranging.anchorId is int16) and world position [m]."""
+def _anchor_id(value: object) -> str:
+    if isinstance(value, list | dict | None):
+        raise ValueError("an anchor id is a number or a string")
+    return canonical_id(value)
 
-    id: Annotated[int, Field(ge=0, le=32767)]
+
+#: an anchor id: an integer or a string in the YAML, kept as its canonical string (forktrack.anchor_ids)
+AnchorId = Annotated[str, BeforeValidator(_anchor_id)]
+
+
+class Anchor(_Model):
+    """A UWB anchor: id (an integer or a string, :mod:`forktrack.anchor_ids`) and world position [m]."""
+
+    id: AnchorId
     x: Finite
     y: Finite
     z: Finite
@@ -210,7 +229,7 @@ class SurveyPoint(_Model):
     x: Finite
     y: Finite
     z: Finite | None = None
-    expected: dict[int, LinkLabel] = {}
+    expected: dict[AnchorId, LinkLabel] = {}
 
 
 class Scenario(_Model):
@@ -260,10 +279,10 @@ class Scenario(_Model):
                 )
         unknown = {aid for p in self.survey for aid in p.expected} - {a.id for a in self.anchors}
         if unknown:
-            raise _FieldError("survey", f"unknown anchor id(s) {sorted(unknown)}")
+            raise _FieldError("survey", f"unknown anchor id(s) {natural_sorted(unknown)}")
         return self
 
-    def anchor_ids(self) -> list[int]:
+    def anchor_ids(self) -> list[str]:
         return [a.id for a in self.anchors]
 
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .anchor_ids import as_id_array
 from .channel import ChannelProfile, get_profile
 from .errors import RouteError
 from .geometry import body_to_world
@@ -57,7 +58,7 @@ def scene_of(scn: Scenario) -> Scene:
 
 def anchors_of(scn: Scenario) -> Anchors:
     return Anchors(
-        anchor_id=np.array([a.id for a in scn.anchors], dtype=np.int64),
+        anchor_id=as_id_array([a.id for a in scn.anchors]),
         x_m=np.array([a.x for a in scn.anchors], dtype=float),
         y_m=np.array([a.y for a in scn.anchors], dtype=float),
         z_m=np.array([a.z for a in scn.anchors], dtype=float),

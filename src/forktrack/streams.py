@@ -18,6 +18,8 @@ from typing import ClassVar, Self
 
 import numpy as np
 
+from .anchor_ids import as_id_array
+
 
 class LinkClass(IntEnum):
     """Propagation class of a tag–anchor link (paper §3, Figure 1 colours)."""
@@ -49,10 +51,14 @@ class Stream:
 
     #: printf formats per column for CSV output (fields not listed use ``%.10g``).
     FORMATS: ClassVar[dict[str, str]] = {}
-    #: columns holding integers (ids, sequence numbers, classes, quality).
+    #: columns holding integers (sequence numbers, classes, quality).
     INT_COLUMNS: ClassVar[frozenset[str]] = frozenset()
+    #: columns holding anchor ids: unicode arrays of canonical ids (forktrack.anchor_ids).
+    ID_COLUMNS: ClassVar[frozenset[str]] = frozenset()
 
     def __post_init__(self) -> None:
+        for name in self.ID_COLUMNS:
+            object.__setattr__(self, name, as_id_array(getattr(self, name)))
         n = None
         for f in fields(self):
             a = getattr(self, f.name)
@@ -76,12 +82,10 @@ class Stream:
 
     @classmethod
     def empty(cls) -> Self:
-        return cls(
-            **{
-                f.name: np.zeros(0, dtype=np.int64 if f.name in cls.INT_COLUMNS else float)
-                for f in fields(cls)
-            }
-        )
+        def dtype(name: str):
+            return str if name in cls.ID_COLUMNS else np.int64 if name in cls.INT_COLUMNS else float
+
+        return cls(**{f.name: np.zeros(0, dtype=dtype(f.name)) for f in fields(cls)})
 
     def columns(self) -> dict[str, np.ndarray]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -113,13 +117,15 @@ class Truth(Stream):
 class RangeStream(Stream):
     """UWB two-way ranges, one row per (cycle, anchor) that produced a measurement.
 
+    ``anchor_id`` holds string ids (integers are converted: :mod:`forktrack.anchor_ids`);
     ``seq`` is shared by all ranges of one cycle (gtec_msgs/Ranging.seq); ``link_class`` is the
     true :class:`LinkClass` of the link (a truth column the locator never reads).
     """
 
     FORMATS: ClassVar[dict[str, str]] = {"t_s": "%.6f", "range_m": "%.6f", "rss_dbm": "%.4f"}
 
-    INT_COLUMNS: ClassVar[frozenset[str]] = frozenset({"anchor_id", "seq", "link_class"})
+    INT_COLUMNS: ClassVar[frozenset[str]] = frozenset({"seq", "link_class"})
+    ID_COLUMNS: ClassVar[frozenset[str]] = frozenset({"anchor_id"})
 
     t_s: np.ndarray
     anchor_id: np.ndarray
@@ -187,12 +193,15 @@ class OdomStream(Stream):
 
 @dataclass(frozen=True)
 class Anchors:
-    """Anchor ids and world positions [m]."""
+    """Anchor ids (strings, :mod:`forktrack.anchor_ids`) and world positions [m]."""
 
     anchor_id: np.ndarray
     x_m: np.ndarray
     y_m: np.ndarray
     z_m: np.ndarray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "anchor_id", as_id_array(self.anchor_id))
 
     def positions(self) -> np.ndarray:
         """(M, 3) array of anchor positions [m]."""

@@ -43,7 +43,7 @@ def link_report(scenario: str, x: float, y: float, z: float | None = None) -> di
         path = float(trace.path_m[0, j])
         rows.append(
             {
-                "id": int(aid),
+                "id": str(aid),
                 "class": LINK_CLASS_NAMES[int(trace.link_class[0, j])],
                 "distance_m": round(float(trace.distance_m[0, j]), 6),
                 "path_m": None if not math.isfinite(path) else round(path, 6),

@@ -62,7 +62,7 @@ def write_scene_picture(loaded: LoadedScenario, run: SimulatedRun, path: Path) -
         run.anchors.positions()[:, :2],
         path,
         f"{loaded.name}: anchor link states along the route",
-        anchor_ids=[int(i) for i in run.anchors.anchor_id],
+        anchor_ids=run.anchors.anchor_id.tolist(),
     )
 
 

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from forktrack.anchor_ids import as_id_array
 from forktrack.errors import DataError, ForktrackError
 from forktrack.estimation.iekf import iekf_kernel, make_work
 from forktrack.estimation.motion import N_STATE, StateIndex, predict_inplace
@@ -283,15 +284,15 @@ def _check_sorted(t: np.ndarray, what: str) -> None:
 
 def _anchor_rows(anchors: Anchors, ranges: RangeStream, cfg: LocatorConfig, counts) -> np.ndarray:
     """Row of the anchors array for each range row (−1 where the id is unknown and skipped)."""
-    ids = np.asarray(anchors.anchor_id)
+    ids, rid = as_id_array(anchors.anchor_id), as_id_array(ranges.anchor_id)
     if np.unique(ids).shape[0] != ids.shape[0]:
         raise DataError("duplicate anchor ids", field="anchor_id")
     order = np.argsort(ids, kind="stable")
-    pos = np.clip(np.searchsorted(ids[order], ranges.anchor_id), 0, max(ids.shape[0] - 1, 0))
-    known = (ids[order][pos] == ranges.anchor_id) if ids.shape[0] else np.zeros(len(ranges), bool)
+    pos = np.clip(np.searchsorted(ids[order], rid), 0, max(ids.shape[0] - 1, 0))
+    known = (ids[order][pos] == rid) if ids.shape[0] else np.zeros(len(ranges), bool)
     counts["ranges_unknown_anchor"] = int(np.count_nonzero(~known))
     if cfg.unknown_anchor == "error" and not np.all(known):
-        bad = int(ranges.anchor_id[np.flatnonzero(~known)[0]])
+        bad = str(rid[np.flatnonzero(~known)[0]])
         raise DataError(f"range refers to unknown anchor id {bad}", field="anchor_id")
     return np.where(known, order[pos] if ids.shape[0] else -1, -1).astype(np.int64)
 

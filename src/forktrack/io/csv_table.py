@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..anchor_ids import as_id_array, canonical_id
 from ..errors import DataError
 from ..streams import LINK_CLASS_NAMES
 from .log_report import LogReport
@@ -29,7 +30,7 @@ _LABEL_CODES = {**{n: i for i, n in enumerate(LINK_CLASS_NAMES)}, "": UNKNOWN_LI
 
 @dataclass(frozen=True)
 class _Col:
-    kind: str = "f"  #: "f" float, "i" integer, "label" link-class label
+    kind: str = "f"  #: "f" float, "i" integer, "label" link-class label, "id" anchor id (string)
     required: bool = True
     default: float | None = None  #: value of an empty cell / absent column; None: empty is an error
 
@@ -38,6 +39,7 @@ _REQ = _Col()
 _NAN = _Col(required=False, default=np.nan)
 _ZERO = _Col(required=False, default=0.0)
 _INT = _Col("i")
+_ID = _Col("id")
 
 
 def _spec(required: str, nan: str = "", zero: str = "", **other: _Col) -> dict[str, _Col]:
@@ -133,7 +135,24 @@ def _is_integral(values: np.ndarray) -> np.ndarray:
     return (np.abs(values) <= 2.0**53) & (values == np.round(values))
 
 
+def _id_cells(path: Path, cells, name: str, lines) -> np.ndarray:
+    """Canonical anchor ids of a column of cells (forktrack.anchor_ids); an empty cell is an error."""
+    try:
+        return as_id_array(np.asarray(cells, dtype=object))
+    except ValueError:
+        for i, c in enumerate(cells):
+            try:
+                canonical_id(c)
+            except ValueError as e:
+                raise _bad_cell(
+                    path, lines[i], name, f"{e} ({c!r})" if str(c).strip() else "empty cell"
+                ) from None
+        raise
+
+
 def _convert(path: Path, cells: tuple, name: str, col: _Col, lines: tuple) -> np.ndarray:
+    if col.kind == "id":
+        return _id_cells(path, cells, name, lines)
     if col.kind == "label":
         codes = _label_codes(cells)
         bad = np.flatnonzero(codes == -2)
@@ -157,7 +176,7 @@ def _fast_chunk(texts: list[str], index: dict[str, int], width: int, spec: dict[
     (ragged rows, quoted commas, empty or bad cells all end there, for the exact message)."""
     if any(t.count(",") != width - 1 for t in texts):
         return None
-    numeric = [k for k in index if spec[k].kind != "label"]
+    numeric = [k for k in index if spec[k].kind not in ("label", "id")]
     opts = {"delimiter": ",", "comments": None, "quotechar": '"'}
     try:
         a = np.loadtxt(texts, ndmin=2, usecols=[index[k] for k in numeric], **opts)
@@ -175,6 +194,12 @@ def _fast_chunk(texts: list[str], index: dict[str, int], width: int, spec: dict[
                 return None
             out[k] = out[k].astype(np.int64)
     for k, cells in labels.items():
+        if spec[k].kind == "id":
+            try:
+                out[k] = as_id_array(cells.astype(object))
+            except ValueError:
+                return None
+            continue
         out[k] = _label_codes(cells)
         if (out[k] == -2).any():
             return None
@@ -246,7 +271,7 @@ def _read_table(path: str | Path, spec: dict[str, _Col], report: LogReport, kind
                   for s in starts]  # fmt: skip
     cols = {}
     for key, col in spec.items():
-        dtype = float if col.kind == "f" else np.int64
+        dtype = float if col.kind == "f" else str if col.kind == "id" else np.int64
         if key in index:
             cols[key] = np.concatenate([c[key] for c in chunks]) if chunks else np.zeros(0, dtype)
         else:

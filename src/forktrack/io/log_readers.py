@@ -17,9 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..anchor_ids import as_id_array, natural_order
 from ..errors import DataError
 from ..streams import Anchors, FlowStream, ImuStream, RangeStream, Truth
-from .csv_table import _INT, CHUNK_ROWS, UNKNOWN_LINK_CLASS, _bad_cell, _Col, _read_table, _spec, _Table
+from .csv_table import _ID, _INT, CHUNK_ROWS, UNKNOWN_LINK_CLASS, _bad_cell, _Col, _read_table, _spec, _Table
 from .log_report import LogReport
 
 __all__ = ["CHUNK_ROWS", "UNKNOWN_LINK_CLASS", "LogReport"]
@@ -96,7 +97,7 @@ def _drop_nonfinite(report, kind, tab: _Table, keep, names) -> None:
 
 
 RANGE_SPEC = _spec(
-    "t_s range_m", nan="rss_dbm", anchor_id=_INT, seq=_Col("i", required=False),
+    "t_s range_m", nan="rss_dbm", anchor_id=_ID, seq=_Col("i", required=False),
     link_class=_Col("label", required=False, default=UNKNOWN_LINK_CLASS),
 )  # fmt: skip
 
@@ -107,21 +108,24 @@ def _batch_ids(t: np.ndarray, seq: np.ndarray | None) -> np.ndarray:
     return np.concatenate([[0], np.cumsum(key[1:] != key[:-1])]) if key.size else np.zeros(0, np.int64)
 
 
-def _drop_unknown_anchors(report: LogReport, tab: _Table, keep: np.ndarray, anchor_ids: set[int]) -> None:
+def _drop_unknown_anchors(report: LogReport, tab: _Table, keep: np.ndarray, anchor_ids) -> None:
     aid = tab.cols["anchor_id"]
-    unknown = keep & ~np.isin(aid, np.fromiter(anchor_ids, np.int64, len(anchor_ids)))
+    unknown = keep & ~np.isin(aid, as_id_array(list(anchor_ids)))
     if not unknown.any():
         return
     ids, counts = np.unique(aid[unknown], return_counts=True)
-    for i, c in zip(ids.tolist(), counts.tolist(), strict=True):
+    order = natural_order(ids)
+    for i, c in zip(ids[order].tolist(), counts[order].tolist(), strict=True):
         report.skip("ranges", f"unknown anchor id {i}", c)
     n = int(counts.sum())
-    report.notes.append(f"{tab.path.name}: {n} ranges skipped for unknown anchor ids {ids.tolist()}")
+    names = ", ".join(ids[order].tolist())
+    report.notes.append(f"{tab.path.name}: {n} ranges skipped for unknown anchor ids [{names}]")
     keep &= ~unknown
 
 
-def read_ranges_csv(path: str | Path, anchor_ids: set[int] | None = None) -> tuple[RangeStream, LogReport]:
-    """Read a range log (docs/logs.md); with ``anchor_ids``, ranges to other anchors are skipped."""
+def read_ranges_csv(path: str | Path, anchor_ids=None) -> tuple[RangeStream, LogReport]:
+    """Read a range log (docs/logs.md); with ``anchor_ids`` (a collection of ids, str or int),
+    ranges to other anchors are skipped."""
     report = LogReport()
     tab = _read_table(path, RANGE_SPEC, report, "ranges")
     r = tab.cols["range_m"]
@@ -152,7 +156,7 @@ def read_ranges_csv(path: str | Path, anchor_ids: set[int] | None = None) -> tup
 def read_anchors_csv(path: str | Path, *, report: LogReport | None = None) -> Anchors:
     """Read ``anchor_id,x_m,y_m,z_m``; every cell must be a finite number and ids unique."""
     report = report if report is not None else LogReport()
-    tab = _read_table(path, _spec("x_m y_m z_m", anchor_id=_INT), report, "anchors")
+    tab = _read_table(path, _spec("x_m y_m z_m", anchor_id=_ID), report, "anchors")
     if tab.n == 0:
         raise DataError("no anchors (header only)", file=tab.path)
     for name in ("x_m", "y_m", "z_m"):
@@ -163,9 +167,12 @@ def read_anchors_csv(path: str | Path, *, report: LogReport | None = None) -> An
     _, first = np.unique(aid, return_index=True)
     if first.size < aid.size:
         i = int(np.setdiff1d(np.arange(aid.size), first)[0])
-        first_line = int(tab.line[np.flatnonzero(aid == aid[i])[0]])
-        reason = f"duplicate anchor id {int(aid[i])} (first on line {first_line})"
-        raise DataError(reason, file=tab.path, field=f"line {int(tab.line[i])}")
+        j = int(np.flatnonzero(aid == aid[i])[0])
+        first_line = int(tab.line[j])
+        moved = any(tab.cols[c][i] != tab.cols[c][j] for c in ("x_m", "y_m", "z_m"))
+        what = f"anchor id {aid[i]} appears with two positions" if moved else f"duplicate anchor id {aid[i]}"
+        reason = f"{what} (first on line {first_line})"
+        raise DataError(reason, file=tab.path, field=f"line {int(tab.line[i])}, column anchor_id")
     report.rows_kept["anchors"] = report.rows_kept.get("anchors", 0) + tab.n
     return Anchors(**tab.cols)
 

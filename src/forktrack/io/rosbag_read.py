@@ -2,8 +2,10 @@
 
 Topics (defaults in :mod:`forktrack.io.ros_msgs`, each overridable with ``topics={"uwb": ...}``):
 ranges (gtec_msgs/Ranging; ``/gtec/gazebo/uwb/ranging/<tag>``, else the original code's
-``/gtec/toa/ranging``, else the only Ranging topic), anchors (MarkerArray, marker id = anchor id,
-position [m]; or given as :class:`Anchors`), IMU, flow and truth (optional; absent → None). Ranging
+``/gtec/toa/ranging``, else the only Ranging topic), anchors (MarkerArray, marker id =
+Ranging.anchorId, marker text = the string anchor id, position [m]; or given as :class:`Anchors`,
+numbered by :func:`forktrack.anchor_ids.ros_anchor_numbers`), IMU, flow and truth (optional;
+absent → None). Ranging
 has no header: its time is the record time; the other types use their header stamps. Times become
 float seconds from the bag's start when the bag carries wall-clock time (stamps beyond one day);
 simulation-time bags (forktrack's, Gazebo's) keep their stamps. ``meta["time_origin_ns"]`` is the
@@ -24,6 +26,7 @@ from pathlib import Path
 import numpy as np
 from rosbags.highlevel import AnyReader
 
+from ..anchor_ids import as_id_array, canonical_id, ros_anchor_numbers
 from ..errors import DataError
 from ..streams import Anchors, FlowStream, ImuStream, RangeStream, Truth
 from . import ros_msgs as rm
@@ -184,9 +187,10 @@ def _assemble(path, ros, raw, chosen, markers, meta_msgs, anchors) -> RunInputs:
     start = min(int(v.min()) for v in ns.values() if v.size)
     origin = start if start > WALL_CLOCK_NS else 0
     t = {k: (v - origin) * 1e-9 for k, v in ns.items()}
+    names = None
     if anchors is None:
-        anchors = anchors_from_markers(markers, path, chosen["anchors"])
-    ranges = _ranges(recs["uwb"], t["uwb"], anchors, report, path, chosen)
+        anchors, names = anchors_from_markers(markers, path, chosen["anchors"])
+    ranges = _ranges(recs["uwb"], t["uwb"], anchors, report, path, chosen, names)
     imu = _imu(recs["imu"], t["imu"]) if "imu" in recs and len(recs["imu"]) else None
     flow = _flow(recs["flow"], t["flow"]) if "flow" in recs and len(recs["flow"]) else None
     truth = _truth(recs["truth"], t["truth"]) if "truth" in recs and len(recs["truth"]) else None
@@ -197,24 +201,34 @@ def _assemble(path, ros, raw, chosen, markers, meta_msgs, anchors) -> RunInputs:
     return RunInputs(anchors, ranges, imu, flow, truth, meta, report)
 
 
-def anchors_from_markers(markers: list, path: Path, topic: str | None) -> Anchors:
-    """Anchor positions from MarkerArray messages: marker id = anchor id, the last ADD wins."""
+def anchors_from_markers(markers: list, path: Path, topic: str | None) -> tuple[Anchors, dict[int, str]]:
+    """Anchor positions from MarkerArray messages, the last ADD wins, and the Ranging.anchorId →
+    anchor id map: the id is the marker's ``text`` when set (forktrack writes the string id there),
+    else the marker id (forktrack.anchor_ids)."""
     pos: dict[int, tuple[float, float, float]] = {}
+    names: dict[int, str] = {}
     for array in markers:
         for m in array.markers:
             if m.action == 0:
                 p = m.pose.position
                 pos[int(m.id)] = (float(p.x), float(p.y), float(p.z))
+                names[int(m.id)] = canonical_id(m.text) if str(m.text).strip() else str(int(m.id))
     if not pos:
         raise DataError("no anchor markers in the MarkerArray messages", file=path, field=topic)
-    ids = sorted(pos)
-    xyz = np.array([pos[i] for i in ids], dtype=float)
-    return Anchors(np.array(ids, np.int64), xyz[:, 0], xyz[:, 1], xyz[:, 2])
+    if len(set(names.values())) < len(names):
+        raise DataError("two anchor markers carry the same id text", file=path, field=topic)
+    numbers = sorted(pos)
+    xyz = np.array([pos[i] for i in numbers], dtype=float)
+    ids = [names[i] for i in numbers]
+    return Anchors(as_id_array(ids), xyz[:, 0], xyz[:, 1], xyz[:, 2]), {i: names[i] for i in numbers}
 
 
-def _ranges(rec, t_s, anchors: Anchors, report: LogReport, path: Path, chosen: dict) -> RangeStream:
-    ids = rec["anchor_id"].astype(np.int64)
-    missing = sorted(set(np.unique(ids).tolist()) - set(anchors.anchor_id.tolist()))
+def _ranges(rec, t_s, anchors: Anchors, report: LogReport, path: Path, chosen: dict, names) -> RangeStream:
+    numbers = rec["anchor_id"].astype(np.int64)
+    if names is None:  # anchors from --anchors: numbered by the documented rule
+        nums, _ = ros_anchor_numbers(anchors.anchor_id)
+        names = dict(zip(nums.tolist(), anchors.anchor_id.tolist(), strict=True))
+    missing = sorted(set(np.unique(numbers).tolist()) - set(names))
     if missing:
         where = chosen.get("anchors", "--anchors")
         raise DataError(
@@ -230,9 +244,10 @@ def _ranges(rec, t_s, anchors: Anchors, report: LogReport, path: Path, chosen: d
     report.rows_kept["ranges"] = int(sel.size)
     if sel.size == 0:
         raise DataError("no usable ranges (all <= 0)", file=path, field=chosen["uwb"])
+    unique, inverse = np.unique(numbers[sel], return_inverse=True)
     return RangeStream(
         t_s=t_s[sel],
-        anchor_id=ids[sel],
+        anchor_id=as_id_array([names[i] for i in unique.tolist()])[inverse] if sel.size else as_id_array([]),
         range_m=r[sel],
         rss_dbm=rec["rss"][sel].astype(float),
         seq=rec["seq"][sel].astype(np.int64),

@@ -6,7 +6,10 @@ message's record time, and its header stamp where the type has a header, is the 
 
 * Ranging (one per range): ``range`` = round(range_m · 1000) [mm], ``rss`` [dBm], ``seq`` the UWB
   cycle, ``tagId`` the tag, ``errorEstimation`` 0 (forktrack does not estimate it).
-* MarkerArray (one per UWB cycle): a CYLINDER per anchor, ``id`` = anchor id, frame ``world``,
+* Ranging ``anchorId`` and the marker ``id`` are the anchor's int16 number (the id itself for
+  integer ids, else 0 … M−1 in natural order: :mod:`forktrack.anchor_ids`); the marker ``text``
+  carries the string id, so a bag round trip keeps ids such as ``A3`` or ``0x1a2b``.
+* MarkerArray (one per UWB cycle): a CYLINDER per anchor, ``id`` = anchor number, frame ``world``,
   position [m], coloured by that cycle's link state as the paper's Figure 1 (LOS green, NLOS-soft
   yellow, NLOS-hard blue, out of range red); without link states (real logs) anchors are grey and
   published once.
@@ -38,6 +41,7 @@ from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 
+from ..anchor_ids import is_int16_id, ros_anchor_numbers
 from ..errors import DataError
 from ..streams import Anchors, FlowStream, ImuStream, RangeStream, Truth
 from . import ros_msgs as rm
@@ -99,9 +103,31 @@ def _split(rec: np.ndarray) -> list[memoryview]:
     return [buf[i * s : (i + 1) * s] for i in range(rec.shape[0])]
 
 
-def encode_ranges(r: RangeStream, tag_id: int, ros: int) -> tuple[np.ndarray, list]:
+def anchor_number_map(anchors: Anchors) -> dict[str, int]:
+    """Anchor id → its int16 Ranging.anchorId (:func:`forktrack.anchor_ids.ros_anchor_numbers`)."""
+    numbers, _ = ros_anchor_numbers(anchors.anchor_id)
+    return dict(zip(anchors.anchor_id.tolist(), numbers.tolist(), strict=True))
+
+
+def _number_of(anchor_id: str, number: dict[str, int]) -> int:
+    if anchor_id in number:
+        return number[anchor_id]
+    if is_int16_id(anchor_id):  # a range to an anchor without a marker keeps its integer id
+        return int(anchor_id)
+    raise DataError(f"range to anchor {anchor_id!r}, which is not among the anchors", field="anchor_id")
+
+
+def encode_ranges(
+    r: RangeStream, tag_id: int, ros: int, anchors: Anchors | None = None
+) -> tuple[np.ndarray, list]:
+    """Ranging messages; ``anchors`` gives the id → int16 numbering (ids themselves without it)."""
     rec = rm.empty_records(rm.RANGING, ros, len(r))
-    rec["anchor_id"] = r.anchor_id
+    if anchors is not None and len(anchors):
+        number = anchor_number_map(anchors)
+        unique, inverse = np.unique(r.anchor_id, return_inverse=True)
+        rec["anchor_id"] = np.array([_number_of(i, number) for i in unique.tolist()], np.int64)[inverse]
+    else:
+        rec["anchor_id"] = ros_anchor_numbers(r.anchor_id)[0]
     rec["tag_id"] = tag_id
     rec["range"] = np.round(r.range_m * 1000.0)
     rec["seq"] = r.seq
@@ -160,6 +186,7 @@ def encode_markers(c: BagContent, ros: int) -> tuple[np.ndarray, list]:
         t0 = c.ranges.t_s[0] if c.ranges is not None and len(c.ranges) else 0.0
         times, classes = np.array([t0]), np.full((1, len(a)), -1)
     ns = rm.stamps_ns(times)
+    numbers = anchor_number_map(a)
     colours = {k: T["std_msgs/msg/ColorRGBA"](*rm.link_rgba(k)) for k in range(4)}
     colours[-1] = T["std_msgs/msg/ColorRGBA"](0.6, 0.6, 0.6, 1.0)
     stamp = T["builtin_interfaces/msg/Time"]
@@ -198,7 +225,7 @@ def encode_markers(c: BagContent, ros: int) -> tuple[np.ndarray, list]:
             marker(
                 header=h,
                 ns="uwb_anchors",
-                id=int(aid),
+                id=numbers[aid],
                 type=3,
                 action=0,
                 pose=poses[j],
@@ -208,12 +235,12 @@ def encode_markers(c: BagContent, ros: int) -> tuple[np.ndarray, list]:
                 frame_locked=False,
                 points=[],
                 colors=[],
-                text=str(int(aid)),
+                text=aid,
                 mesh_resource="",
                 mesh_use_embedded_materials=False,
                 **extra,
             )
-            for j, aid in enumerate(a.anchor_id)
+            for j, aid in enumerate(a.anchor_id.tolist())
         ]
         out.append(serialize(array(markers=markers), rm.MARKERS))
     return ns, out
@@ -228,7 +255,7 @@ def encode_all(c: BagContent, ros: int, topics: dict[str, str] | None = None) ->
     """(topic, msgtype, stamps_ns, messages) for every non-empty stream of ``c``."""
     parts = []
     if c.ranges is not None:
-        parts.append(("uwb", *encode_ranges(c.ranges, c.tag_id, ros)))
+        parts.append(("uwb", *encode_ranges(c.ranges, c.tag_id, ros, c.anchors)))
     if len(c.anchors):
         parts.append(("anchors", *encode_markers(c, ros)))
     if c.imu is not None:

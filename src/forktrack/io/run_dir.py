@@ -90,7 +90,7 @@ def read_streams(
     ranges to anchors missing from the anchors file are skipped and counted."""
     report = LogReport()
     anchors = read_anchors_csv(anchors_path, report=report)
-    ranges, r = read_ranges_csv(ranges_path, {int(i) for i in anchors.anchor_id})
+    ranges, r = read_ranges_csv(ranges_path, set(anchors.anchor_id.tolist()))
     report.merge(r)
     imu = flow = truth = None
     if imu_path is not None:

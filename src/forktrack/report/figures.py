@@ -139,7 +139,7 @@ def make_scene_figure(
     anchor_xy: np.ndarray,
     title: str = "",
     *,
-    anchor_ids: Sequence[int] | None = None,
+    anchor_ids: Sequence[str | int] | None = None,
 ) -> Figure:
     """One panel per anchor: the route coloured by that anchor's link class at each UWB cycle.
 

@@ -23,6 +23,8 @@ from matplotlib import patheffects
 from matplotlib.axes import Axes
 from matplotlib.collections import PolyCollection
 
+from ..anchor_ids import canonical_id
+
 WALL_COLOUR = "#4d4d4d"
 BOX_COLOUR = "#c8a97e"
 BOX_EDGE = "#8a6d45"
@@ -36,13 +38,13 @@ class FloorPlan:
 
     walls: Sequence[Sequence[float]] = field(default_factory=tuple)
     boxes: Sequence[Sequence[float]] = field(default_factory=tuple)
-    anchors: Sequence[tuple[int, float, float]] = field(default_factory=tuple)
+    anchors: Sequence[tuple[str, float, float]] = field(default_factory=tuple)  #: ids: forktrack.anchor_ids
 
     def __post_init__(self) -> None:
         for name in ("walls", "boxes"):
             a = np.asarray(getattr(self, name), dtype=float).reshape(-1, 5)
             object.__setattr__(self, name, a)
-        anchors = tuple((int(i), float(x), float(y)) for i, x, y in self.anchors)
+        anchors = tuple((canonical_id(i), float(x), float(y)) for i, x, y in self.anchors)
         object.__setattr__(self, "anchors", anchors)
 
     @property

@@ -319,7 +319,7 @@ def warm_up(config: str, bias_correction: bool = True) -> None:
 
         prof = get_profile()
     loc = OnlineLocator(a, config, LocatorConfig(unknown_anchor="skip"), profile=prof)
-    ids = a.anchor_id.astype(np.int64)
+    ids = a.anchor_id.astype(np.int64)  # the warm-up anchors are numbered 1 … 4
     for k, t in enumerate((0.0, 0.1)):
         d = np.hypot(np.hypot(5.0 - a.x_m, 5.0 - a.y_m), 1.5 - a.z_m) + 0.01 * k
         loc.add_cycle(t, ids, d)

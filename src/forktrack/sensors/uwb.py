@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..anchor_ids import as_id_array
 from ..streams import LinkClass, RangeStream
 
 _OUT = int(LinkClass.OUT)
@@ -81,9 +82,9 @@ def simulate_ranges(
 ) -> RangeStream:
     """Simulate the UWB ranges of N ranging cycles to M anchors (module docstring for the model).
 
-    Parameters: ``t_cycle_s`` (N,) cycle stamps [s]; ``anchor_ids`` (M,) ints; ``link_class``
-    (N, M) :class:`LinkClass` codes from the tracer; ``path_m`` (N, M) path lengths [m], NaN where
-    OUT; ``profile`` a channel profile; ``rng`` this sensor's generator.
+    Parameters: ``t_cycle_s`` (N,) cycle stamps [s]; ``anchor_ids`` (M,) anchor ids (str or int);
+    ``link_class`` (N, M) :class:`LinkClass` codes from the tracer; ``path_m`` (N, M) path lengths
+    [m], NaN where OUT; ``profile`` a channel profile; ``rng`` this sensor's generator.
 
     Returns a RangeStream ordered by cycle, then by the order of ``anchor_ids``. ``seq`` is
     ``first_seq + n`` for cycle n, shared by its ranges; cycles without any range still consume
@@ -91,7 +92,7 @@ def simulate_ranges(
     Negative σ values from a profile are clamped to 0.
     """
     t_cycle_s = np.asarray(t_cycle_s, dtype=float)
-    anchor_ids = np.asarray(anchor_ids, dtype=np.int64)
+    anchor_ids = as_id_array(anchor_ids)
     lc = np.asarray(link_class).astype(np.int64)
     path_m = np.asarray(path_m, dtype=float)
     _check_shapes(t_cycle_s, anchor_ids, lc, path_m)
@@ -127,7 +128,7 @@ def simulate_first_path(
     The clamp keeps FP ≤ RSS. One normal is drawn for each of the N×M links, as for the ranges, so
     the draw of a link does not depend on which other links were measured. ``rng`` must be a
     generator of its own (the run's ``uwb_fp`` seed child): the range and RSS draws stay unchanged."""
-    anchor_ids = np.asarray(anchor_ids, dtype=np.int64)
+    anchor_ids = as_id_array(anchor_ids)
     z = rng.standard_normal((int(n_cycles), anchor_ids.shape[0]))
     if len(ranges) == 0:
         return np.zeros(0)
