@@ -347,7 +347,7 @@ def test_no_output_before_three_ranges_then_two_range_cycles_update():
     r = range_stream(t, pos, ANCHORS)
     cyc = r.seq
     # cycles 0-2: two ranges only; from cycle 10 on: two ranges per cycle again
-    keep = ~(((cyc < 3) | (cyc >= 10)) & np.isin(r.anchor_id, ['12', '13']))
+    keep = ~(((cyc < 3) | (cyc >= 10)) & np.isin(r.anchor_id, ["12", "13"]))
     est = run_locator(ANCHORS, r.select(keep), None, None, "uwb")
     assert est.t_s[0] == pytest.approx(0.3)
     assert est.counts["uwb_cycles_before_init"] == 3

@@ -211,7 +211,7 @@ def test_bad_ranges_and_stamps_are_skipped_by_reason(tmp_path):
 def test_exact_and_conflicting_duplicates(tmp_path):
     p = ranges_file(tmp_path, "0,1,2.0", "0,2,3.0", "0,1,2.0", "0,1,2.5", "0.1,1,2.1", "0.1,1,2.1")
     ranges, report = read_ranges_csv(p)
-    np.testing.assert_array_equal(ranges.anchor_id, ['1', '2', '1'])
+    np.testing.assert_array_equal(ranges.anchor_id, ["1", "2", "1"])
     np.testing.assert_array_equal(ranges.range_m, [2.0, 3.0, 2.1])  # the first of each pair kept
     assert report.skipped == {"ranges: exact duplicate": 2, "ranges: conflicting duplicate": 1}
 
@@ -231,7 +231,7 @@ def test_out_of_order_rows_are_sorted_stably_and_counted(tmp_path):
     p = ranges_file(tmp_path, "0.2,1,2.2", "0.0,1,2.0", "0.0,2,3.0", "0.1,1,2.1", "0.3,1,2.3", "0.1,2,3.1")
     ranges, report = read_ranges_csv(p)
     np.testing.assert_array_equal(ranges.t_s, [0.0, 0.0, 0.1, 0.1, 0.2, 0.3])
-    np.testing.assert_array_equal(ranges.anchor_id, ['1', '2', '1', '2', '1', '1'])  # file order kept on ties
+    np.testing.assert_array_equal(ranges.anchor_id, ["1", "2", "1", "2", "1", "1"])  # file order kept on ties
     np.testing.assert_array_equal(ranges.seq, [0, 0, 1, 1, 2, 3])
     assert report.out_of_order["ranges"] == 4
     assert "ranges.csv: 4 rows out of time order; sorted by time" in report.notes
@@ -257,7 +257,7 @@ def test_gaps_are_reported_not_rejected(tmp_path):
 def test_unknown_anchor_ids_are_skipped_per_id(tmp_path):
     p = ranges_file(tmp_path, "0,1,2", "0,7,3", "0,9,4", "0.1,7,3", "0.1,2,5")
     ranges, report = read_ranges_csv(p, anchor_ids={1, 2, 3})
-    np.testing.assert_array_equal(ranges.anchor_id, ['1', '2'])
+    np.testing.assert_array_equal(ranges.anchor_id, ["1", "2"])
     assert report.skipped == {"ranges: unknown anchor id 7": 2, "ranges: unknown anchor id 9": 1}
     assert "ranges.csv: 3 ranges skipped for unknown anchor ids [7, 9]" in report.notes
 
@@ -274,7 +274,7 @@ def test_no_range_left_is_an_error(tmp_path):
 
 def test_anchors(tmp_path):
     a = read_anchors_csv(put(tmp_path, "a.csv", "anchor_id,x_m,y_m,z_m,label\n3,1,2,3,door\n1,4,5,6,\n"))
-    np.testing.assert_array_equal(a.anchor_id, ['3', '1'])
+    np.testing.assert_array_equal(a.anchor_id, ["3", "1"])
     np.testing.assert_array_equal(a.positions(), [[1, 2, 3], [4, 5, 6]])
 
 

@@ -29,7 +29,7 @@ def test_valid_scenario_loads_with_defaults(write_scenario, scenario_dict):
     assert scn.sensors.imu.gyro_noise_sigma_radps == 2e-4
     assert scn.vehicle.tag_height_m == 1.5
     assert scn.vehicle.flow_lever_arm_m == (0.0, 1.0)
-    assert scn.anchor_ids() == ['1', '2', '3', '4']
+    assert scn.anchor_ids() == ["1", "2", "3", "4"]
 
 
 def test_unknown_key(write_scenario, scenario_dict):

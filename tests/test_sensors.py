@@ -374,7 +374,7 @@ def test_uwb_out_and_beyond_max_range_cut_and_order():
     lc = [[LOS, OUT, SOFT], [HARD, LOS, LOS]]
     path = [[3.0, np.nan, 4.0], [6.0, 14.5, 13.9]]
     rs = _ranges(lc, path)
-    np.testing.assert_array_equal(rs.anchor_id, ['7', '5', '7', '5'])
+    np.testing.assert_array_equal(rs.anchor_id, ["7", "5", "7", "5"])
     np.testing.assert_array_equal(rs.seq, [0, 0, 1, 1])
     np.testing.assert_allclose(rs.t_s, [0.0, 0.0, 0.1, 0.1])
     np.testing.assert_array_equal(rs.link_class, [LOS, SOFT, HARD, LOS])
@@ -433,7 +433,7 @@ def test_uwb_reproducible_and_independent_of_cuts():
     lc2, path2 = lc.copy(), path.copy()
     lc2[10, 1], path2[10, 1] = OUT, np.nan
     c = _ranges(lc2, path2, seed=3)
-    keep = ~((a.seq == 10) & (a.anchor_id == '2'))
+    keep = ~((a.seq == 10) & (a.anchor_id == "2"))
     assert len(c) == len(a) - 1
     np.testing.assert_array_equal(c.range_m, a.range_m[keep])
     np.testing.assert_array_equal(c.rss_dbm, a.rss_dbm[keep])
