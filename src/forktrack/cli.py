@@ -127,7 +127,12 @@ def locate_cmd(
     run_dir: Annotated[
         Path | None, typer.Argument(help="A run directory written by `simulate` (or use --ranges/--anchors).")
     ] = None,
-    config: Annotated[str, typer.Option("--config", help="Locator configuration.")] = "uwb",
+    config: Annotated[
+        str | None,
+        typer.Option(
+            "--config", help="Locator configuration (default: uwb on a run, <sensors>+nlos on logs)."
+        ),
+    ] = None,
     out: Annotated[Path, typer.Option("--out", help="Output directory (created).")] = Path("locate-out"),
     ranges: Annotated[Path | None, typer.Option("--ranges", help="Range log CSV (docs/logs.md).")] = None,
     anchors: Annotated[Path | None, typer.Option("--anchors", help="Anchors CSV.")] = None,
@@ -149,9 +154,15 @@ def locate_cmd(
     bag_out: Annotated[
         Path | None, typer.Option("--bag-out", help="Write inputs + /gtec/kfpos estimates to .bag/.mcap.")
     ] = None,
+    calibration: Annotated[
+        Path | None,
+        typer.Option(
+            "--calibration", help="Per-anchor range calibration (CSV anchor_id,offset_m,scale or YAML)."
+        ),
+    ] = None,
 ) -> None:
     """Run the IEKF locator on a simulated run, a ROS bag / MCAP, or CSV logs; write estimate.csv."""
-    from .commands.locate import Geometry, LogPaths, is_bag, load_inputs, locate
+    from .commands.locate import Geometry, LogPaths, default_config, is_bag, load_inputs, locate
 
     paths = None
     bag_input = run_dir is not None and is_bag(run_dir)
@@ -174,6 +185,7 @@ def locate_cmd(
         inputs = load_bag(run_dir, topic or [], anchors)
     else:
         inputs = load_inputs(run_dir, paths)
+    config = config or default_config(inputs, real_log=bag_input or paths is not None)
     result = locate(
         inputs,
         config,
@@ -182,6 +194,7 @@ def locate_cmd(
         profile=profile,
         bias_correction=not no_bias_correction,
         bag_out=bag_out,
+        calibration=calibration,
     )
     summary = inputs.report.summary()
     if summary != "nothing read":
@@ -429,6 +442,31 @@ def nlos_transfer_cmd(
         typer.echo(f"{name}: accuracy {r['accuracy']:.3f} on {r['rows']} ranges, "
                    f"confusion {r['confusion_matrix']}")  # fmt: skip
     _atomic_json(s, out)
+    typer.echo(f"wrote {out}")
+
+
+# --- calibrate (issue 9: real device logs) ------------------------------------------------------
+@app.command("calibrate")
+def calibrate_cmd(
+    ranges: Annotated[Path, typer.Option("--ranges", help="Range log CSV (docs/logs.md).")],
+    anchors: Annotated[Path, typer.Option("--anchors", help="Anchors CSV.")],
+    truth: Annotated[Path, typer.Option("--truth", help="Truth trajectory CSV t_s,x_m,y_m.")],
+    out: Annotated[Path, typer.Option("--out", help="Calibration file to write (.yaml or .csv).")],
+    tag_z: Annotated[float | None, typer.Option("--tag-z", help="Tag height z̄ [m].")] = None,
+    min_rows: Annotated[int, typer.Option("--min-rows", help="Fewest ranges per anchor.")] = 30,
+) -> None:
+    """Estimate per-anchor range offset and scale (range_true = (range − offset) / scale) from a
+    recording with truth, by robust (Huber) regression; writes a file for `locate --calibration`."""
+    from .anchor_ids import natural_sorted
+    from .commands.calibrate import calibrate
+
+    cal = calibrate(ranges, anchors, truth, out, tag_z_m=tag_z, min_rows=min_rows)
+    for aid in natural_sorted(cal.anchors):
+        c = cal.anchors[aid]
+        typer.echo(
+            f"anchor {aid}: offset {c.offset_m:+.4f} m, scale {c.scale:.5f}, "
+            f"σ {c.sigma_m:.4f} m, {c.rows} rows"
+        )
     typer.echo(f"wrote {out}")
 
 

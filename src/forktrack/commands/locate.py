@@ -28,10 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..calibration import read_calibration
 from ..campaign import HEADING_SENSORS, correct_range_bias
 from ..channel import get_profile
 from ..errors import DataError, ForktrackError
-from ..estimation import Estimate, LocatorConfig, ObsKind, parse_config, run_locator
+from ..estimation import SENSOR_CONFIGS, Estimate, LocatorConfig, ObsKind, parse_config, run_locator
 from ..io.atomic import atomic_write_text
 from ..io.run_dir import RunInputs, read_run_dir, read_streams
 from ..metrics import RunMetrics, heading_errors, position_errors
@@ -83,6 +84,35 @@ def _profile_for(inputs: RunInputs, profile: str | None, bias_correction: bool):
     return get_profile(name) if name else None
 
 
+#: the robust strategy that real logs (CSV, bags) get by default (docs/logs.md)
+REAL_LOG_STRATEGY = "nlos"
+
+
+def default_config(inputs: RunInputs, real_log: bool) -> str:
+    """The configuration used when none is named: for a simulated run directory the paper's plain
+    ``uwb``; for a real log (CSV or bag) the largest sensor configuration its streams allow, with
+    the NLOS-robust strategy (``uwb+nlos``, ``uwb+imu+nlos``, …)."""
+    if not real_log:
+        return "uwb"
+    given = {"uwb"} | {s for s in ("imu", "flow", "odom") if getattr(inputs, s, None) is not None}
+    fits = [(len(s), name) for name, s in SENSOR_CONFIGS.items() if s <= given]
+    best = max(fits, key=lambda f: f[0])[1]
+    return f"{best}+{REAL_LOG_STRATEGY}"
+
+
+def apply_calibration(inputs: RunInputs, path: Path | None) -> tuple[RunInputs, dict | None]:
+    """The inputs with the calibration file's per-anchor offset and scale applied to the ranges."""
+    if path is None:
+        return inputs, None
+    cal = read_calibration(path)
+    cal.check_anchors(inputs.anchors)
+    ranges, counts = cal.apply(inputs.ranges)
+    if counts["uncalibrated"]:
+        inputs.report.notes.append(f"{path.name}: {counts['uncalibrated']} ranges to uncalibrated anchors")
+    info = {"file": str(path), "rows_corrected": counts, **cal.as_dict()}
+    return dataclasses.replace(inputs, ranges=ranges), info
+
+
 def _check_config(config: str, inputs: RunInputs) -> None:
     try:
         sensors, strategy = parse_config(config)
@@ -130,14 +160,17 @@ def locate(
     profile: str | None,
     bias_correction: bool,
     bag_out: Path | None = None,
+    calibration: Path | None = None,
 ) -> dict:
     """Run the locator on ``inputs`` and write estimate.csv and locate.json to ``out`` (and, with
-    ``bag_out``, the inputs plus ``/gtec/kfpos`` estimates to a bag)."""
+    ``bag_out``, the inputs plus ``/gtec/kfpos`` estimates to a bag). ``calibration``: a per-anchor
+    range calibration file applied before the profile's bias correction and the filter."""
     if bag_out is not None:
         from ..io.rosbag_write import bag_version
 
         bag_version(bag_out)
     _check_config(config, inputs)
+    inputs, cal_info = apply_calibration(inputs, calibration)
     cfg = _locator_config(inputs, geometry)
     prof = _profile_for(inputs, profile, bias_correction)
     ranges = correct_range_bias(inputs.ranges, prof) if prof is not None else inputs.ranges
@@ -147,6 +180,7 @@ def locate(
     result = {
         "config": config,
         "range_bias_correction": prof.name if prof is not None else None,
+        "calibration": cal_info,
         "locator": {k: v for k, v in dataclasses.asdict(cfg).items()},
         "updates": len(est),
         "counts": est.counts,

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..anchor_ids import as_id_array, natural_order
 from ..errors import DataError
-from ..streams import Anchors, FlowStream, ImuStream, RangeStream, Truth
+from ..streams import Anchors, FlowStream, ImuStream, OdomStream, RangeStream, Truth
 from .csv_table import _ID, _INT, CHUNK_ROWS, UNKNOWN_LINK_CLASS, _bad_cell, _Col, _read_table, _spec, _Table
 from .log_report import LogReport
 
@@ -56,10 +56,29 @@ def _duplicates(key: list[np.ndarray], value: list[np.ndarray]) -> tuple[np.ndar
     return exact, conflict
 
 
+#: a stamp this far [s] before an earlier row's is a clock jump (a reset, a time-zone change): refused
+CLOCK_JUMP_S = 60.0
+
+
+def _check_clock(tab: _Table, idx: np.ndarray, t: np.ndarray) -> None:
+    if t.size < 2:
+        return
+    back = np.maximum.accumulate(t)[:-1] - t[1:]
+    k = int(np.argmax(back))
+    if back[k] > CLOCK_JUMP_S:
+        reason = (
+            f"t_s goes back by {back[k]:.1f} s (to {t[k + 1]:.3f} s after {t[: k + 1].max():.3f} s): "
+            f"a clock jump; split the log at this line or fix its stamps"
+        )
+        raise _bad_cell(tab.path, int(tab.line[idx[k + 1]]), "t_s", reason)
+
+
 def _tidy(tab: _Table, report: LogReport, kind: str, keep: np.ndarray, *, seq=None, key_of=None, values=None):
-    """Kept rows sorted stably by time (then ``seq``), duplicates dropped; returns row indices."""
+    """Kept rows sorted stably by time (then ``seq``), duplicates dropped; returns row indices.
+    A backward jump of more than :data:`CLOCK_JUMP_S` is refused (DataError naming the line)."""
     idx = np.flatnonzero(keep)
     t = tab.cols["t_s"][idx]
+    _check_clock(tab, idx, t)
     behind = int(np.count_nonzero(t[1:] < np.maximum.accumulate(t)[:-1])) if t.size else 0
     order = np.lexsort((seq[idx], t)) if seq is not None else np.argsort(t, kind="stable")
     idx = idx[order]
@@ -226,3 +245,47 @@ def read_truth_csv(path: str | Path, *, report: LogReport | None = None) -> Trut
     _drop_nonfinite(report, "truth", tab, keep, ("x_m", "y_m"))
     idx = _tidy(tab, report, "truth", keep)
     return Truth(**{k: v[idx] for k, v in tab.cols.items()})
+
+
+ODOM_SPEC = _spec("t_s", nan="speed_mps yaw_rate_radps")
+
+
+def read_odom_csv(path: str | Path) -> tuple[OdomStream, LogReport]:
+    """Read wheel odometry ``t_s,speed_mps,yaw_rate_radps`` (docs/logs.md). Either value column may
+    be absent or have empty cells (NaN: that component is not used at that stamp), but at least one
+    must be in the header; rows with neither value, or a non-finite stamp, are skipped and counted."""
+    report = LogReport()
+    tab = _read_table(path, ODOM_SPEC, report, "odom")
+    if not {"speed_mps", "yaw_rate_radps"} & tab.present:
+        raise DataError("needs a speed_mps or a yaw_rate_radps column", file=tab.path, field="header")
+    keep = np.ones(tab.n, bool)
+    _drop(report, "odom", keep, ~np.isfinite(tab.cols["t_s"]), "t_s not finite")
+    for name in ("speed_mps", "yaw_rate_radps"):
+        bad = np.flatnonzero(np.isinf(tab.cols[name]))
+        if bad.size:
+            raise _bad_cell(tab.path, int(tab.line[bad[0]]), name, "infinite value")
+    both_nan = np.isnan(tab.cols["speed_mps"]) & np.isnan(tab.cols["yaw_rate_radps"])
+    _drop(report, "odom", keep, both_nan, "no value")
+    idx = _tidy(tab, report, "odom", keep)
+    if idx.size == 0:
+        raise DataError(f"no usable odometry rows ({tab.n} data rows)", file=tab.path)
+    return OdomStream(**{k: v[idx] for k, v in tab.cols.items()}), report
+
+
+CALIBRATION_SPEC = _spec(
+    "offset_m", nan="sigma_m rows", anchor_id=_ID, scale=_Col(required=False, default=1.0)
+)
+
+
+def read_calibration_csv(path: str | Path) -> list[tuple[str, str, dict]]:
+    """Rows of a calibration CSV ``anchor_id,offset_m[,scale][,sigma_m][,rows]`` as (``line N``,
+    anchor id, fields); the values are checked by :mod:`forktrack.calibration.model`."""
+    tab = _read_table(path, CALIBRATION_SPEC, LogReport(), "calibration")
+    out = []
+    for i in range(tab.n):
+        f = {"offset_m": float(tab.cols["offset_m"][i]), "scale": float(tab.cols["scale"][i])}
+        sigma, rows = float(tab.cols["sigma_m"][i]), float(tab.cols["rows"][i])
+        f["sigma_m"] = None if np.isnan(sigma) else sigma
+        f["rows"] = None if np.isnan(rows) else (int(rows) if rows.is_integer() else rows)
+        out.append((f"line {int(tab.line[i])}", str(tab.cols["anchor_id"][i]), f))
+    return out
