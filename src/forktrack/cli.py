@@ -160,6 +160,10 @@ def locate_cmd(
             "--calibration", help="Per-anchor range calibration (CSV anchor_id,offset_m,scale or YAML)."
         ),
     ] = None,
+    init_window: Annotated[
+        float | None,
+        typer.Option("--init-window", min=0.0, help="Initialisation window [s] (default: from range rate)."),
+    ] = None,
 ) -> None:
     """Run the IEKF locator on a simulated run, a ROS bag / MCAP, or CSV logs; write estimate.csv."""
     from .commands.locate import Geometry, LogPaths, default_config, is_bag, load_inputs, locate
@@ -195,6 +199,7 @@ def locate_cmd(
         bias_correction=not no_bias_correction,
         bag_out=bag_out,
         calibration=calibration,
+        init_window_s=init_window,
     )
     summary = inputs.report.summary()
     if summary != "nothing read":
