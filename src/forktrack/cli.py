@@ -139,6 +139,9 @@ def locate_cmd(
     imu: Annotated[Path | None, typer.Option("--imu", help="IMU log CSV.")] = None,
     flow: Annotated[Path | None, typer.Option("--flow", help="Optical-flow log CSV.")] = None,
     truth: Annotated[Path | None, typer.Option("--truth", help="Truth trajectory CSV (for metrics).")] = None,
+    odom: Annotated[
+        Path | None, typer.Option("--odom", help="Wheel odometry CSV t_s,speed_mps,yaw_rate_radps.")
+    ] = None,
     tag_z: Annotated[float | None, typer.Option("--tag-z", help="Tag height z̄ [m] (eq. 4).")] = None,
     flow_arm: Annotated[
         str | None, typer.Option("--flow-lever-arm", help="Flow camera X,Y in the body frame [m].")
@@ -171,7 +174,7 @@ def locate_cmd(
     paths = None
     bag_input = run_dir is not None and is_bag(run_dir)
     if bag_input:
-        if any(p is not None for p in (ranges, imu, flow, truth)):
+        if any(p is not None for p in (ranges, imu, flow, truth, odom)):
             reason = "a bag brings its own streams (only --anchors goes with it)"
             raise ForktrackError(reason, field="--ranges")
     elif topic:
@@ -179,9 +182,9 @@ def locate_cmd(
     elif ranges is not None or anchors is not None:
         if ranges is None or anchors is None:
             raise ForktrackError("CSV logs need both --ranges and --anchors", field="--ranges")
-        paths = LogPaths(ranges, anchors, imu, flow, truth)
-    elif any(p is not None for p in (imu, flow, truth)):
-        raise ForktrackError("--imu/--flow/--truth go with --ranges and --anchors", field="--imu")
+        paths = LogPaths(ranges, anchors, imu, flow, truth, odom)
+    elif any(p is not None for p in (imu, flow, truth, odom)):
+        raise ForktrackError("--imu/--flow/--odom/--truth go with --ranges and --anchors", field="--imu")
     arm = _parse_xy(flow_arm, "--flow-lever-arm") if flow_arm is not None else None
     if bag_input:
         from .commands.locate import load_bag

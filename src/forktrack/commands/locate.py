@@ -47,6 +47,7 @@ class LogPaths:
     imu: Path | None = None
     flow: Path | None = None
     truth: Path | None = None
+    odom: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -59,7 +60,7 @@ class Geometry:
 
 def read_logs(paths: LogPaths) -> RunInputs:
     """Read generic CSV logs into the same structure a run directory gives."""
-    return read_streams(paths.anchors, paths.ranges, paths.imu, paths.flow, paths.truth)
+    return read_streams(paths.anchors, paths.ranges, paths.imu, paths.flow, paths.truth, odom_path=paths.odom)
 
 
 def _locator_config(inputs: RunInputs, geometry: Geometry) -> LocatorConfig:
@@ -121,7 +122,7 @@ def _check_config(config: str, inputs: RunInputs) -> None:
     if strategy is not None and strategy.evidence_required:
         reason = f"configuration {config!r} needs per-range NLOS evidence from a classifier"
         raise ForktrackError(reason, field="--config")
-    for sensor, stream in (("imu", inputs.imu), ("flow", inputs.flow)):
+    for sensor, stream in (("imu", inputs.imu), ("flow", inputs.flow), ("odom", inputs.odom)):
         if sensor in sensors and stream is None:
             raise ForktrackError(
                 f"configuration {config!r} needs {sensor} data (give --{sensor})", field="--config"
@@ -175,8 +176,11 @@ def locate(
     cfg = _locator_config(inputs, geometry)
     prof = _profile_for(inputs, profile, bias_correction)
     ranges = correct_range_bias(inputs.ranges, prof) if prof is not None else inputs.ranges
+    extra = {"odom": inputs.odom} if "odom" in parse_config(config)[0] else {}
+    if inputs.odom is not None and not extra:
+        inputs.report.notes.append(f"odometry read ({len(inputs.odom)} rows) but {config!r} does not use it")
     est = run_locator(
-        inputs.anchors, ranges, inputs.imu, inputs.flow, config, cfg, init_window_s=init_window_s
+        inputs.anchors, ranges, inputs.imu, inputs.flow, config, cfg, init_window_s=init_window_s, **extra
     )
     if len(est) == 0:
         raise DataError(

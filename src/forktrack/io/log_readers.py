@@ -142,9 +142,24 @@ def _drop_unknown_anchors(report: LogReport, tab: _Table, keep: np.ndarray, anch
     keep &= ~unknown
 
 
-def read_ranges_csv(path: str | Path, anchor_ids=None) -> tuple[RangeStream, LogReport]:
+def _stale_repeats(anchor_id: np.ndarray, range_m: np.ndarray) -> np.ndarray:
+    """Rows (time-sorted) whose range equals the same anchor's previous range bit for bit: a device
+    re-reporting its last value (a stuck anchor, a stale buffer) rather than a new measurement —
+    with millimetre-or-finer resolution and centimetre noise, a true repeat is rare."""
+    order = np.argsort(anchor_id, kind="stable")
+    a, r = anchor_id[order], range_m[order]
+    repeat = np.concatenate([[False], (a[1:] == a[:-1]) & (r[1:] == r[:-1])])
+    out = np.zeros(anchor_id.shape[0], bool)
+    out[order] = repeat
+    return out
+
+
+def read_ranges_csv(
+    path: str | Path, anchor_ids=None, *, drop_stale: bool = False
+) -> tuple[RangeStream, LogReport]:
     """Read a range log (docs/logs.md); with ``anchor_ids`` (a collection of ids, str or int),
-    ranges to other anchors are skipped."""
+    ranges to other anchors are skipped; with ``drop_stale``, a range that repeats the same anchor's
+    previous range exactly is skipped and counted (stale)."""
     report = LogReport()
     tab = _read_table(path, RANGE_SPEC, report, "ranges")
     r = tab.cols["range_m"]
@@ -161,6 +176,11 @@ def read_ranges_csv(path: str | Path, anchor_ids=None) -> tuple[RangeStream, Log
         return [_batch_ids(t, None if seq is None else seq[idx]), tab.cols["anchor_id"][idx]]
 
     idx = _tidy(tab, report, "ranges", keep, seq=seq, key_of=key_of, values=("t_s", "range_m"))
+    if drop_stale:
+        stale = _stale_repeats(tab.cols["anchor_id"][idx], tab.cols["range_m"][idx])
+        report.skip("ranges", "stale: repeats the anchor's previous range exactly", np.count_nonzero(stale))
+        report.rows_kept["ranges"] -= int(np.count_nonzero(stale))
+        idx = idx[~stale]
     if idx.size == 0:
         why = "".join(f"; {k.removeprefix('ranges: ')}: {n}" for k, n in report.skipped.items())
         raise DataError(f"no usable range rows ({tab.n} data rows{why})", file=tab.path)

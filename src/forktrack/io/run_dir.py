@@ -1,7 +1,8 @@
 """Read a run directory (as ``forktrack simulate`` writes it) back into the locator's inputs.
 
 A run directory holds ``meta.json`` (``format: "forktrack-run"``, ``version: 1``), ``anchors.csv``
-and ``ranges.csv`` (both required), and optionally ``imu.csv``, ``flow.csv`` and ``truth.csv``;
+and ``ranges.csv`` (both required), and optionally ``imu.csv``, ``flow.csv``, ``odom.csv`` and
+``truth.csv``;
 a missing optional file gives ``None``. Every CSV goes through the robust readers of
 :mod:`forktrack.io.log_readers`, and their reports are merged into one :class:`LogReport`.
 """
@@ -13,12 +14,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import DataError
-from ..streams import Anchors, FlowStream, ImuStream, RangeStream, Truth
+from ..streams import Anchors, FlowStream, ImuStream, OdomStream, RangeStream, Truth
 from .log_readers import (
     LogReport,
     read_anchors_csv,
     read_flow_csv,
     read_imu_csv,
+    read_odom_csv,
     read_ranges_csv,
     read_truth_csv,
 )
@@ -39,6 +41,7 @@ class RunInputs:
     truth: Truth | None
     meta: dict
     report: LogReport
+    odom: OdomStream | None = None  #: wheel odometry / truck speed (odom.csv, --odom)
 
 
 def read_meta(path: str | Path) -> dict:
@@ -85,12 +88,13 @@ def read_streams(
     flow_path: Path | None = None,
     truth_path: Path | None = None,
     meta: dict | None = None,
+    odom_path: Path | None = None,
 ) -> RunInputs:
     """Read the locator's inputs from CSV files (anchors and ranges required, the rest optional);
     ranges to anchors missing from the anchors file are skipped and counted."""
     report = LogReport()
     anchors = read_anchors_csv(anchors_path, report=report)
-    ranges, r = read_ranges_csv(ranges_path, set(anchors.anchor_id.tolist()))
+    ranges, r = read_ranges_csv(ranges_path, set(anchors.anchor_id.tolist()), drop_stale=True)
     report.merge(r)
     imu = flow = truth = None
     if imu_path is not None:
@@ -101,7 +105,11 @@ def read_streams(
         report.merge(r)
     if truth_path is not None:
         truth = read_truth_csv(truth_path, report=report)
-    return RunInputs(anchors, ranges, imu, flow, truth, meta or {}, report)
+    odom = None
+    if odom_path is not None:
+        odom, r = read_odom_csv(odom_path)
+        report.merge(r)
+    return RunInputs(anchors, ranges, imu, flow, truth, meta or {}, report, odom)
 
 
 def read_run_dir(directory: str | Path) -> RunInputs:
@@ -112,12 +120,14 @@ def read_run_dir(directory: str | Path) -> RunInputs:
     meta = read_meta(d / "meta.json")
     optional = {
         name: (d / f"{name}.csv" if (d / f"{name}.csv").exists() else None)
-        for name in ("imu", "flow", "truth")
+        for name in ("imu", "flow", "truth", "odom")
     }
     inputs = read_streams(
-        d / "anchors.csv", d / "ranges.csv", optional["imu"], optional["flow"], optional["truth"], meta
-    )
+        d / "anchors.csv", d / "ranges.csv", optional["imu"], optional["flow"], optional["truth"], meta,
+        optional["odom"],
+    )  # fmt: skip
     kept = {"ranges": len(inputs.ranges)}
-    kept |= {name: len(s) for name, s in (("imu", inputs.imu), ("flow", inputs.flow)) if s is not None}
+    streams = (("imu", inputs.imu), ("flow", inputs.flow), ("odom", inputs.odom))
+    kept |= {name: len(s) for name, s in streams if s is not None}
     _check_counts(meta, kept, inputs.report)
     return inputs
