@@ -25,6 +25,7 @@ TOPICS = {
     "/gtec/gazebo/uwb/anchors/0": "visualization_msgs/msg/MarkerArray",
     "/gtec/gazebo/imu": "sensor_msgs/msg/Imu",
     "/gtec/gazebo/px4flow": "mavros_msgs/msg/OpticalFlowRad",
+    "/gtec/odom": "nav_msgs/msg/Odometry",
     "/gtec/gazebo/pos": "geometry_msgs/msg/PoseWithCovarianceStamped",
     "/forktrack/meta": "std_msgs/msg/String",
 }
@@ -61,6 +62,7 @@ def test_topics_types_counts_with_rosbags(bag, sim):
         assert got["/gtec/gazebo/imu"][1] == len(run.imu)
         assert got["/gtec/gazebo/px4flow"][1] == len(run.flow)
         assert got["/gtec/gazebo/pos"][1] == len(run.truth)
+        assert got["/gtec/odom"][1] == len(run.odom)
         assert {t: n for t, (_, n) in got.items()} == counts
         conns = [c for c in r.connections if c.topic in ("/gtec/gazebo/uwb/ranging/0", "/gtec/gazebo/imu")]
         ranging, imu = [], []
@@ -281,3 +283,19 @@ def test_wall_clock_bag_is_rebased(tmp_path, sim):
     got = read_bag(tmp_path / "wall.bag")
     assert got.meta["time_origin_ns"] == round((c.ranges.t_s[0] + off) * 1e9)
     np.testing.assert_allclose(got.ranges.t_s, c.ranges.t_s - c.ranges.t_s[0], atol=1e-6)
+
+
+def test_odometry_round_trip(bag, sim):
+    """nav_msgs/Odometry on /gtec/odom: twist.linear.x = speed, twist.angular.z = yaw rate."""
+    path, _ = bag
+    run = sim[1]
+    with AnyReader([path]) as r:
+        conn = [c for c in r.connections if c.topic == "/gtec/odom"]
+        first = r.deserialize(next(iter(r.messages(connections=conn)))[2], conn[0].msgtype)
+    assert first.twist.twist.linear.x == run.odom.speed_mps[0]
+    assert first.twist.twist.angular.z == run.odom.yaw_rate_radps[0]
+    assert first.header.frame_id == "odom" and first.child_frame_id == "base_link"
+    got = read_bag(path).odom
+    np.testing.assert_allclose(got.t_s, run.odom.t_s, atol=1e-9)
+    np.testing.assert_array_equal(got.speed_mps, run.odom.speed_mps)
+    np.testing.assert_array_equal(got.yaw_rate_radps, run.odom.yaw_rate_radps)

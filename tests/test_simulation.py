@@ -70,6 +70,7 @@ def test_simulate_cli_same_seed_same_bytes(tmp_path):
             "ranges.csv",
             "imu.csv",
             "flow.csv",
+            "odom.csv",
             "anchors.csv",
             "meta.json",
             "scene.png",

@@ -179,10 +179,25 @@ class FlowSensor(_Model):
     zones: list[FloorZone] = []
 
 
+class OdomSensor(_Model):
+    """Wheel odometry / truck speed (sensors/odom.py has the model): scale error, white noise,
+    slip while spinning. Defaults: a CAN-bus speed good to ~2 cm/s, 1 % wheel-size spread."""
+
+    rate_hz: Positive = 50.0
+    speed_scale_error: Annotated[float, Field(gt=-0.5, lt=0.5)] = 0.0
+    speed_scale_sigma: NonNegative = 0.01
+    speed_noise_sigma_mps: NonNegative = 0.02
+    yaw_rate_noise_sigma_radps: NonNegative = 0.005
+    slip_min_yaw_rate_radps: Positive = 0.3
+    slip_speed_sigma_mps: NonNegative = 0.05
+    slip_yaw_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.05
+
+
 class Sensors(_Model):
     uwb: UwbSensor = UwbSensor()
     imu: ImuSensor = ImuSensor()
     flow: FlowSensor = FlowSensor()
+    odom: OdomSensor = OdomSensor()
 
 
 # -------------------------------------------------------------------------------- route, campaign
@@ -269,7 +284,7 @@ class Scenario(_Model):
         if not (xmin < s.x < xmax and ymin < s.y < ymax):
             raise _FieldError("vehicle.start", f"start ({s.x}, {s.y}) is outside the building")
         step = self.simulation.step_hz
-        for name in ("uwb", "imu", "flow"):
+        for name in ("uwb", "imu", "flow", "odom"):
             rate = getattr(self.sensors, name).rate_hz
             ratio = step / rate
             if rate > step or abs(ratio - round(ratio)) > 1e-9:

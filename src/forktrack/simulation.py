@@ -1,7 +1,8 @@
 """One simulated run: scenario → route replay → truth → link tracer + sensors → streams.
 
-Seed tree (docs/conventions.md): a run's ``SeedSequence`` is spawned into five children, in this
-order, for actuation noise, UWB, IMU, flow and the UWB first-path power (added last, issue 6);
+Seed tree (docs/conventions.md): a run's ``SeedSequence`` is spawned into six children, in this
+order, for actuation noise, UWB, IMU, flow, the UWB first-path power (issue 6) and odometry
+(issue 9), each added last;
 adding a consumer at the end never changes the draws of the others, and the same seed gives the
 same streams bit for bit.
 
@@ -23,12 +24,13 @@ from .geometry import body_to_world
 from .scenario import LoadedScenario, Scenario
 from .scene import LinkTrace, Scene, build_scene, trace_links
 from .sensors import sample_indices, simulate_flow, simulate_imu, simulate_ranges
+from .sensors.odom import simulate_odom
 from .sensors.uwb import simulate_first_path
-from .streams import Anchors, FlowStream, ImuStream, RangeStream, Truth
+from .streams import Anchors, FlowStream, ImuStream, OdomStream, RangeStream, Truth
 from .vehicle import Actuation, CommandLog, Limits, compile_route, read_command_log, simulate_truth
 
 #: order of the children spawned from a run's SeedSequence
-SEED_CHILDREN = ("actuation", "uwb", "imu", "flow", "uwb_fp")
+SEED_CHILDREN = ("actuation", "uwb", "imu", "flow", "uwb_fp", "odom")
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,7 @@ class SimulatedRun:
     #: (len(ranges),) first-path power [dBm] per range row (the NLOS classifier's feature; not a
     #: RangeStream column because the CSV / ROS formats fix those): simulate_first_path
     fp_dbm: np.ndarray | None = None
+    odom: OdomStream | None = None  #: wheel odometry (sensors/odom.py)
 
 
 def scene_of(scn: Scenario) -> Scene:
@@ -273,6 +276,7 @@ def simulate_run(
         rng["flow"],
         step_hz=step,
     )
+    odom = simulate_odom(truth, scn.sensors.odom, rng["odom"], step_hz=step)
     return SimulatedRun(
         truth=truth,
         anchors=anchors,
@@ -284,4 +288,5 @@ def simulate_run(
         links=links,
         profile=profile,
         fp_dbm=fp_dbm,
+        odom=odom,
     )

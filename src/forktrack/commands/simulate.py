@@ -1,6 +1,6 @@
 """``forktrack simulate``: one replay of a scenario written as a run directory.
 
-A run directory holds ``truth.csv``, ``ranges.csv``, ``imu.csv``, ``flow.csv``, ``anchors.csv``,
+A run directory holds ``truth.csv``, ``ranges.csv``, ``imu.csv``, ``flow.csv``, ``odom.csv``, ``anchors.csv``,
 ``meta.json`` (what the locator needs to know about the vehicle and the channel profile) and the
 scene picture ``scene.png`` / ``scene.svg``. Every file is written atomically. With ``bag``, the
 same run also goes to a ROS 1 bag or a ROS 2 MCAP file on the paper's topics (docs/ros.md).
@@ -48,7 +48,12 @@ def run_meta(loaded: LoadedScenario, run: SimulatedRun, seed: int) -> dict:
             "flow": scn.sensors.flow.rate_hz,
         },
         "duration_s": float(run.truth.t_s[-1]),
-        "counts": {"ranges": len(run.ranges), "imu": len(run.imu), "flow": len(run.flow)},
+        "counts": {
+            "ranges": len(run.ranges),
+            "imu": len(run.imu),
+            "flow": len(run.flow),
+            "odom": len(run.odom),
+        },
     }
 
 
@@ -72,7 +77,8 @@ def bag_content(loaded: LoadedScenario, run: SimulatedRun, seed: int):
 
     return BagContent(
         anchors=run.anchors, tag_id=loaded.scenario.sensors.uwb.tag_id, ranges=run.ranges, imu=run.imu,
-        flow=run.flow, truth=truth_track(run.truth), link_t_s=run.cycle_t_s, link_class=run.links.link_class,
+        flow=run.flow, odom=run.odom, truth=truth_track(run.truth), link_t_s=run.cycle_t_s,
+        link_class=run.links.link_class,
         meta=run_meta(loaded, run, seed),
     )  # fmt: skip
 
@@ -96,7 +102,14 @@ def simulate_to_dir(
     run = simulate_run(loaded, seed, profile=prof)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    for name, stream in (("truth", run.truth), ("ranges", run.ranges), ("imu", run.imu), ("flow", run.flow)):
+    streams = (
+        ("truth", run.truth),
+        ("ranges", run.ranges),
+        ("imu", run.imu),
+        ("flow", run.flow),
+        ("odom", run.odom),
+    )
+    for name, stream in streams:
         write_stream_csv(stream, out / f"{name}.csv")
         written.append(out / f"{name}.csv")
     write_anchors_csv(run.anchors, out / "anchors.csv")

@@ -11,6 +11,7 @@ topic (defaults, ``<id>`` = UWB tag id)      type                        forktra
 ``/gtec/gazebo/px4flow``                     mavros_msgs/OpticalFlowRad  FlowStream
 ``/gtec/gazebo/pos``                         geometry_msgs/PoseWithCovarianceStamped  Truth
 ``/gtec/kfpos``                              geometry_msgs/PoseWithCovarianceStamped  estimates
+``/gtec/odom``                               nav_msgs/Odometry           OdomStream (io/ros_odom.py)
 ==========================================  ==========================  ==========================
 
 gtec_msgs/Ranging is the paper's custom message (§5.2): ``int16 anchorId, int16 tagId, int32 range
@@ -90,6 +91,7 @@ DEFAULT_TOPICS = {
     "truth": "/gtec/gazebo/pos",
     "estimate": "/gtec/kfpos",
     "meta": "/forktrack/meta",
+    "odom": "/gtec/odom",
 }
 #: topic names of the later original code (gtec_toa), tried when the defaults are absent
 ALT_TOPICS = {"uwb": ("/gtec/toa/ranging",), "anchors": ("/gtec/toa/anchors",)}
@@ -101,6 +103,7 @@ TOPIC_TYPES = {
     "truth": POSE,
     "estimate": POSE,
     "meta": STRING,
+    "odom": "nav_msgs/msg/Odometry",
 }
 #: frame ids written by forktrack: world frame for poses and markers, body frame for the sensors
 WORLD_FRAME = "world"

@@ -19,6 +19,7 @@ and topic.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 from pathlib import Path
@@ -32,9 +33,10 @@ from ..streams import Anchors, FlowStream, ImuStream, RangeStream, Truth
 from . import ros_msgs as rm
 from .csv_table import UNKNOWN_LINK_CLASS
 from .log_report import LogReport
+from .ros_odom import ODOM, decode_odom, header_ns
 from .run_dir import RunInputs
 
-KINDS = ("uwb", "anchors", "imu", "flow", "truth", "meta")
+KINDS = ("uwb", "anchors", "imu", "flow", "truth", "meta", "odom")
 WALL_CLOCK_NS = 86_400 * 10**9  #: stamps beyond one day are wall-clock time, re-based to the start
 _UWB_TOPIC = re.compile(r"^/gtec/gazebo/uwb/ranging/(\d+)$")
 
@@ -158,12 +160,21 @@ def read_bag(
             ros = 2 if reader.is2 else 1
             markers = [reader.deserialize(d, rm.MARKERS) for d in raw.pop("anchors", ([], []))[1]]
             meta_msgs = [reader.deserialize(d, rm.STRING).data for d in raw.pop("meta", ([], []))[1]]
+            odom_t, odom_raw = raw.pop("odom", ([], []))
+            odom_msgs = [reader.deserialize(d, ODOM) for d in odom_raw]
     except DataError as e:
         raise DataError(e.reason, file=path, field=e.field) from None
     except Exception as e:  # rosbags raises many types for truncated / corrupt files
         reason = str(e).splitlines()[0] if str(e) else type(e).__name__
         raise DataError(f"cannot read bag: {reason}", file=path) from None
-    return _assemble(path, ros, raw, chosen, markers, meta_msgs, anchors)
+    inputs = _assemble(path, ros, raw, chosen, markers, meta_msgs, anchors)
+    if not odom_msgs:
+        return inputs
+    ns = header_ns(odom_msgs)
+    ns = np.where(ns == 0, np.asarray(odom_t, np.int64), ns) - inputs.meta["time_origin_ns"]
+    odom = decode_odom(odom_msgs, ns * 1e-9)
+    inputs.report.rows_read["odom"] = inputs.report.rows_kept["odom"] = len(odom)
+    return dataclasses.replace(inputs, odom=odom)
 
 
 def _assemble(path, ros, raw, chosen, markers, meta_msgs, anchors) -> RunInputs:

@@ -43,8 +43,9 @@ from rosbags.rosbag2 import Writer as Writer2
 
 from ..anchor_ids import is_int16_id, ros_anchor_numbers
 from ..errors import DataError
-from ..streams import Anchors, FlowStream, ImuStream, RangeStream, Truth
+from ..streams import Anchors, FlowStream, ImuStream, OdomStream, RangeStream, Truth
 from . import ros_msgs as rm
+from .ros_odom import encode_odom
 
 UNKNOWN_COVARIANCE = 1e6  #: variance written for pose components forktrack does not estimate
 
@@ -72,6 +73,7 @@ class BagContent:
     ranges: RangeStream | None = None
     imu: ImuStream | None = None
     flow: FlowStream | None = None
+    odom: OdomStream | None = None  #: nav_msgs/Odometry on /gtec/odom (io/ros_odom.py)
     truth: PoseTrack | None = None
     estimate: PoseTrack | None = None
     link_t_s: np.ndarray | None = None
@@ -262,6 +264,8 @@ def encode_all(c: BagContent, ros: int, topics: dict[str, str] | None = None) ->
         parts.append(("imu", *encode_imu(c.imu, ros)))
     if c.flow is not None:
         parts.append(("flow", *encode_flow(c.flow, ros)))
+    if c.odom is not None:
+        parts.append(("odom", *encode_odom(c.odom, ros)))
     if c.truth is not None:
         parts.append(("truth", *encode_poses(c.truth, ros)))
     if c.estimate is not None:
