@@ -134,6 +134,20 @@ class UwbSensor(_Model):
     profile: str = "gtec-2020"
     nlos_soft_max_thickness_m: Positive = 0.25
     max_range_m: Positive | None = None
+    #: ``simultaneous``: every anchor ranged at the cycle stamp (the paper's plugin);
+    #: ``round_robin``: one anchor per slot, anchor j of a cycle at t_cycle + j·slot_s (real TWR tags)
+    schedule: Literal["simultaneous", "round_robin"] = "simultaneous"
+    #: round-robin slot [s], a multiple of the simulation step; default 1 / (rate_hz · M) rounded
+    #: down to a whole number of steps
+    slot_s: Positive | None = None
+
+    def slot_steps(self, step_hz: float, n_anchors: int) -> int:
+        """Simulation steps per round-robin slot (0 for the simultaneous schedule)."""
+        if self.schedule == "simultaneous":
+            return 0
+        if self.slot_s is None:
+            return max(math.floor(step_hz / (self.rate_hz * max(n_anchors, 1)) + 1e-9), 1)
+        return round(self.slot_s * step_hz)
 
 
 class ImuSensor(_Model):
@@ -292,10 +306,26 @@ class Scenario(_Model):
                     f"sensors.{name}.rate_hz",
                     f"{rate} Hz must divide the simulation step rate {step} Hz",
                 )
+        self._check_slots(step)
         unknown = {aid for p in self.survey for aid in p.expected} - {a.id for a in self.anchors}
         if unknown:
             raise _FieldError("survey", f"unknown anchor id(s) {natural_sorted(unknown)}")
         return self
+
+    def _check_slots(self, step_hz: float) -> None:
+        uwb = self.sensors.uwb
+        if uwb.schedule != "round_robin":
+            return
+        if uwb.slot_s is not None and abs(uwb.slot_s * step_hz - round(uwb.slot_s * step_hz)) > 1e-6:
+            raise _FieldError(
+                "sensors.uwb.slot_s", f"{uwb.slot_s} s is not a multiple of the step 1/{step_hz} s"
+            )
+        k, m = uwb.slot_steps(step_hz, len(self.anchors)), len(self.anchors)
+        if k * m / step_hz > 1.0 / uwb.rate_hz + 1e-9:
+            raise _FieldError(
+                "sensors.uwb.slot_s",
+                f"{m} anchors × {k / step_hz} s slots exceed the {1.0 / uwb.rate_hz} s cycle of rate_hz",
+            )
 
     def anchor_ids(self) -> list[str]:
         return [a.id for a in self.anchors]

@@ -215,22 +215,36 @@ def effective_profile(scn: Scenario, profile: ChannelProfile | None = None) -> C
     return profile
 
 
+def link_rows(scn: Scenario, n_truth: int, cycle_rows: np.ndarray) -> np.ndarray:
+    """(N, M) truth row of each link: the cycle row for the simultaneous schedule; for round robin
+    cycle row + j·(slot steps) for anchor j (clipped to the last truth row)."""
+    m = len(scn.anchors)
+    k = scn.sensors.uwb.slot_steps(scn.simulation.step_hz, m)
+    rows = cycle_rows[:, None] + k * np.arange(m)[None, :]
+    return np.minimum(rows, n_truth - 1)
+
+
 def trace_route(
     scn: Scenario, truth: Truth, profile: ChannelProfile
 ) -> tuple[np.ndarray, np.ndarray, LinkTrace]:
     """Link states at every UWB cycle of a truth trajectory: (cycle rows, tag xyz, LinkTrace).
-    ``profile`` must be the effective one (:func:`effective_profile`)."""
+    ``profile`` must be the effective one (:func:`effective_profile`). For the round-robin
+    schedule, link (n, j) is traced from the tag's position at its own slot (:func:`link_rows`)."""
     uwb = scn.sensors.uwb
     rows = sample_indices(len(truth), scn.simulation.step_hz, uwb.rate_hz)
     tag_xyz = tag_positions(scn, truth, rows)
-    links = trace_links(
-        scene_of(scn),
-        tag_xyz,
-        anchors_of(scn).positions(),
-        soft_max_thickness_m=uwb.nlos_soft_max_thickness_m,
-        max_range_m=profile.max_range_m,
-    )
-    return rows, tag_xyz, links
+    kw = {"soft_max_thickness_m": uwb.nlos_soft_max_thickness_m, "max_range_m": profile.max_range_m}
+    anchors = anchors_of(scn).positions()
+    if uwb.schedule == "simultaneous":
+        return rows, tag_xyz, trace_links(scene_of(scn), tag_xyz, anchors, **kw)
+    per_link = link_rows(scn, len(truth), rows)
+    scene = scene_of(scn)
+    parts = [
+        trace_links(scene, tag_positions(scn, truth, per_link[:, j]), anchors[j : j + 1], **kw)
+        for j in range(anchors.shape[0])
+    ]
+    cat = {f: np.concatenate([getattr(p, f) for p in parts], axis=1) for f in LinkTrace.__dataclass_fields__}
+    return rows, tag_xyz, LinkTrace(**cat)
 
 
 def _fp_curve():
@@ -261,12 +275,21 @@ def simulate_run(
     truth = on_step_grid(truth, step)
     rows, tag_xyz, links = trace_route(scn, truth, profile)
     anchors = anchors_of(scn)
+    round_robin = scn.sensors.uwb.schedule == "round_robin"
+    t_link = truth.t_s[link_rows(scn, len(truth), rows)] if round_robin else None
     ranges = simulate_ranges(
-        truth.t_s[rows], anchors.anchor_id, links.link_class, links.path_m, profile, rng["uwb"]
+        truth.t_s[rows],
+        anchors.anchor_id,
+        links.link_class,
+        links.path_m,
+        profile,
+        rng["uwb"],
+        t_link_s=t_link,
     )
     fp_dbm = simulate_first_path(
-        ranges, anchors.anchor_id, rows.shape[0], _fp_curve(), rng["uwb_fp"], profile=profile
-    )
+        ranges, anchors.anchor_id, rows.shape[0], _fp_curve(), rng["uwb_fp"], profile=profile,
+        links_per_seq=len(anchors) if round_robin else 1,
+    )  # fmt: skip
     imu, _bias = simulate_imu(truth, scn.sensors.imu, scn.vehicle.imu_lever_arm_m, rng["imu"], step_hz=step)
     flow = simulate_flow(
         truth,

@@ -79,6 +79,7 @@ def simulate_ranges(
     rng: np.random.Generator,
     *,
     first_seq: int = 0,
+    t_link_s: np.ndarray | None = None,
 ) -> RangeStream:
     """Simulate the UWB ranges of N ranging cycles to M anchors (module docstring for the model).
 
@@ -89,6 +90,8 @@ def simulate_ranges(
     Returns a RangeStream ordered by cycle, then by the order of ``anchor_ids``. ``seq`` is
     ``first_seq + n`` for cycle n, shared by its ranges; cycles without any range still consume
     their number. ``link_class`` is the true class of the link (a truth column).
+    With ``t_link_s`` (N, M) (the round-robin schedule), range (n, j) is stamped ``t_link_s[n, j]``
+    and numbered ``seq = first_seq + n·M + j``: every range is its own measurement.
     Negative σ values from a profile are clamped to 0.
     """
     t_cycle_s = np.asarray(t_cycle_s, dtype=float)
@@ -98,6 +101,15 @@ def simulate_ranges(
     _check_shapes(t_cycle_s, anchor_ids, lc, path_m)
     range_m, rss_dbm, keep = _draw_links(profile, lc, path_m, rng)
     rows, cols = np.nonzero(keep)  # row-major: cycle, then anchor order
+    if t_link_s is not None:  # round robin: each range at its own slot, its own seq
+        return RangeStream(
+            t_s=np.asarray(t_link_s, float)[rows, cols],
+            anchor_id=anchor_ids[cols],
+            range_m=range_m[rows, cols],
+            rss_dbm=rss_dbm[rows, cols],
+            seq=(int(first_seq) + rows * lc.shape[1] + cols).astype(np.int64),
+            link_class=lc[rows, cols],
+        )
     return RangeStream(
         t_s=t_cycle_s[rows],
         anchor_id=anchor_ids[cols],
@@ -117,6 +129,7 @@ def simulate_first_path(
     *,
     profile=None,
     first_seq: int = 0,
+    links_per_seq: int = 1,
 ) -> np.ndarray:
     """First-path power [dBm] of every range row (issue 6: the NLOS classifier's feature):
 
@@ -125,6 +138,7 @@ def simulate_first_path(
     with the row's true class c and reported range r; ``fp_curve.sample(c, r) -> (μ, σ)`` [dB]
     (:class:`forktrack.nlos.FirstPathCurve`). If ``profile`` has a ``fp_power_offset_db`` table,
     its value replaces μ (the profile's own mean FP − RSS), σ still comes from ``fp_curve``.
+    Round-robin ranges (seq = first_seq + n·M + j) give ``links_per_seq`` = M.
     The clamp keeps FP ≤ RSS. One normal is drawn for each of the N×M links, as for the ranges, so
     the draw of a link does not depend on which other links were measured. ``rng`` must be a
     generator of its own (the run's ``uwb_fp`` seed child): the range and RSS draws stay unchanged."""
@@ -134,7 +148,7 @@ def simulate_first_path(
         return np.zeros(0)
     order = np.argsort(anchor_ids, kind="stable")
     cols = order[np.searchsorted(anchor_ids[order], ranges.anchor_id)]
-    rows = np.asarray(ranges.seq, np.int64) - int(first_seq)
+    rows = (np.asarray(ranges.seq, np.int64) - int(first_seq)) // int(links_per_seq)
     lc = np.asarray(ranges.link_class, np.int64)
     lc_eval = np.where((lc >= 0) & (lc <= 2), lc, int(LinkClass.LOS))
     mu, sd = fp_curve.sample(lc_eval, ranges.range_m)
