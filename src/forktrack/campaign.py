@@ -50,8 +50,9 @@ from .scenario import LoadedScenario, Scenario, load_scenario
 from .simulation import SimulatedRun, simulate_run
 from .streams import LINK_CLASS_NAMES, LinkClass, RangeStream
 
-#: configurations whose state observes the heading (UWB alone cannot: paper §7)
-HEADING_SENSORS = frozenset({"imu", "flow"})
+#: configurations whose state observes the heading (UWB alone cannot: paper §7; the truck's speed
+#: along its heading ties the heading to the UWB velocity)
+HEADING_SENSORS = frozenset({"imu", "flow", "odom"})
 
 
 def run_seed_sequence(seed: int, scenario_name: str, run: int) -> np.random.SeedSequence:
@@ -190,7 +191,8 @@ def evaluate_config(
         ranges, evidence = _oracle_inputs(run, ranges, bias_correction)
     elif strategy is not None and strategy.evidence_required:
         ranges, evidence, cls_counts = _classifier_inputs(run, ranges, bias_correction, cache)
-    est = run_locator(run.anchors, ranges, run.imu, run.flow, config, cfg, evidence=evidence)
+    odom = run.odom if "odom" in sensors else None
+    est = run_locator(run.anchors, ranges, run.imu, run.flow, config, cfg, evidence=evidence, odom=odom)
     truth = run.truth
     at = est.sensor == int(ObsKind.RANGE)
     t, x, y = est.t_s[at], est.x_m[at], est.y_m[at]

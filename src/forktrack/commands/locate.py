@@ -37,7 +37,12 @@ from ..io.atomic import atomic_write_text
 from ..io.run_dir import RunInputs, read_run_dir, read_streams
 from ..metrics import RunMetrics, heading_errors, position_errors
 
-SENSOR_LABELS = {int(ObsKind.RANGE): "uwb", int(ObsKind.IMU): "imu", int(ObsKind.FLOW): "flow"}
+SENSOR_LABELS = {
+    int(ObsKind.RANGE): "uwb",
+    int(ObsKind.IMU): "imu",
+    int(ObsKind.FLOW): "flow",
+    int(ObsKind.ODOM): "odom",
+}
 
 
 @dataclass(frozen=True)
