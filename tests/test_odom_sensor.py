@@ -70,3 +70,21 @@ def test_odom_csv_in_run_directories(tmp_path):
     np.testing.assert_allclose(got.odom.speed_mps, run.odom.speed_mps, atol=5e-7)
     np.testing.assert_allclose(got.odom.t_s, run.odom.t_s, atol=5e-7)
     assert got.report.rows_kept["odom"] == len(run.odom)
+
+
+def test_locate_uses_odometry_from_run_dirs_and_csv(tmp_path):
+    import json
+
+    out = tmp_path / "run"
+    assert main(["simulate", "scenario-b", "--seed", "2", "--out", str(out)]) == 0
+    assert main(["locate", str(out), "--config", "uwb+odom", "--out", str(tmp_path / "a")]) == 0
+    info = json.loads((tmp_path / "a" / "locate.json").read_text())
+    sensors = {
+        line.rsplit(",", 1)[1] for line in (tmp_path / "a" / "estimate.csv").read_text().splitlines()[1:]
+    }
+    assert sensors == {"uwb", "odom"}
+    logs = ["--ranges", str(out / "ranges.csv"), "--anchors", str(out / "anchors.csv"), "--tag-z", "1.5"]
+    assert main(["locate", *logs, "--odom", str(out / "odom.csv"), "--out", str(tmp_path / "b")]) == 0
+    info = json.loads((tmp_path / "b" / "locate.json").read_text())
+    assert info["config"] == "uwb+odom+nlos"  # the real-log default uses every stream given
+    assert main(["locate", *logs, "--config", "uwb+odom", "--out", str(tmp_path / "c")]) == 2  # no --odom
