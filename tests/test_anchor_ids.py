@@ -126,3 +126,27 @@ def test_scenario_with_string_ids_simulates(tmp_path):
     r, _ = read_ranges_csv(out / "ranges.csv")
     assert set(r.anchor_id.tolist()) <= set(a.anchor_id.tolist())
     assert main(["locate", str(out), "--out", str(tmp_path / "o")]) == 0
+
+
+def test_live_pipeline_maps_ranging_numbers_to_string_ids():
+    """The ROS node's pipeline takes anchors from the MarkerArray (string ids in the marker text)
+    and gives the same track as the batch locator on the same ranges."""
+    from forktrack.estimation import LocatorConfig, run_locator
+    from forktrack.io.rosbag_write import BagContent, encode_markers, encode_ranges
+    from forktrack.ros.pipeline import Pipeline, Settings
+
+    anchors, ranges = _square_log(STRING_IDS)
+    _, markers = encode_markers(BagContent(anchors, ranges=ranges), 1)
+    ns, raws = encode_ranges(ranges, 0, 1, anchors)
+    p = Pipeline(Settings(config="uwb", tag_z_m=1.5, bias_correction=False, every_update=True))
+    got = []
+    p.on_estimate = lambda t, x, P: got.append((t, x[0], x[1]))
+    p.add_markers(bytes(markers[0]))
+    assert p.anchors.anchor_id.tolist() == natural_sorted(STRING_IDS)  # by int16 number
+    p.add_ranging((ns * 1e-9).tolist(), [bytes(r) for r in raws])
+    p.process(float(ranges.t_s[-1]) + 10.0, flush=True)
+    mm = RangeStream(**{**ranges.columns(), "range_m": np.round(ranges.range_m * 1000) / 1000})  # int32 mm
+    est = run_locator(anchors, mm, None, None, "uwb", LocatorConfig(tag_z_m=1.5))
+    assert len(got) == len(est)
+    np.testing.assert_allclose([g[1] for g in got], est.x_m, atol=1e-9)
+    np.testing.assert_allclose([g[2] for g in got], est.y_m, atol=1e-9)

@@ -12,8 +12,9 @@ batch), and feeds an :class:`~forktrack.estimation.online.OnlineLocator` in stam
 * **reordering**: events wait in a heap keyed ``(stamp, sensor code, arrival)`` until the ROS time
   is ``latency`` s past their stamp, then go to the filter in that order (ties: UWB, IMU, flow).
   An event that comes later than that is refused and counted (``late``);
-* **anchors**: from an anchors CSV, or from the MarkerArray (marker id = anchor id, position [m],
-  world frame; the last ADD of an id wins), applied as soon as they arrive;
+* **anchors**: from an anchors CSV, or from the MarkerArray (marker id = Ranging.anchorId, marker
+  text = anchor id, position [m], world frame; the last ADD of an id wins), applied as soon as they
+  arrive;
 * **meta**: a forktrack bag's ``/forktrack/meta`` (meta.json) supplies the tag height, the flow
   lever arm and the channel profile when the options do not. The filter is built when the first
   event leaves the heap, so the meta published at t = 0 is in time.
@@ -29,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from forktrack.anchor_ids import as_id_array, canonical_id, ros_anchor_numbers
 from forktrack.errors import DataError, ForktrackError
 from forktrack.estimation.config import LocatorConfig, parse_config
 from forktrack.estimation.online import OnlineLocator, Step
@@ -114,11 +116,14 @@ class Pipeline:
         self.on_estimate = on_estimate  #: called (t, x, P) after each update if every_update
         self.meta: dict = {}
         self.markers: dict[int, tuple[float, float, float]] = {}
+        self.names: dict[int, str] = {}  #: Ranging.anchorId → anchor id (forktrack.anchor_ids)
         self.anchors: Anchors | None = None
         if settings.anchors_csv:
             from forktrack.io.log_readers import read_anchors_csv
 
             self.anchors = read_anchors_csv(settings.anchors_csv)
+            numbers, _ = ros_anchor_numbers(self.anchors.anchor_id)
+            self.names = dict(zip(numbers.tolist(), self.anchors.anchor_id.tolist(), strict=True))
         self.profile = None  #: the --profile ChannelProfile (loaded now: a bad name fails at start)
         if settings.bias_correction and settings.profile:
             from forktrack.channel import get_profile
@@ -179,7 +184,8 @@ class Pipeline:
 
     def _close_cycle(self) -> None:
         _, ids, r = self._cycle
-        self._push(self._cycle_t, 0, (np.array(ids, np.int64), np.array(r, float)))
+        names = as_id_array([self.names.get(i, str(i)) for i in ids])
+        self._push(self._cycle_t, 0, (names, np.array(r, float)))
         self._cycle = None
 
     def add_imu(self, raws: list[bytes]) -> None:
@@ -207,7 +213,8 @@ class Pipeline:
             self._push(row[0], 2, row[1:])
 
     def add_markers(self, raw: bytes) -> None:
-        """A MarkerArray: marker id = anchor id; position [m] in the world frame; last ADD wins."""
+        """A MarkerArray: marker id = Ranging.anchorId, text = the anchor id; position [m], world frame;
+        the last ADD wins."""
         try:
             arr = rm.typestore(1).deserialize_ros1(raw, rm.MARKERS)
         except Exception as e:  # rosbags raises several types on bad bytes
@@ -220,10 +227,11 @@ class Pipeline:
                 p = (float(m.pose.position.x), float(m.pose.position.y), float(m.pose.position.z))
                 changed |= self.markers.get(int(m.id)) != p
                 self.markers[int(m.id)] = p
+                self.names[int(m.id)] = canonical_id(m.text) if str(m.text).strip() else str(int(m.id))
         if changed:
             ids = sorted(self.markers)
             xyz = np.array([self.markers[i] for i in ids], float)
-            self.anchors = Anchors(np.array(ids, np.int64), xyz[:, 0], xyz[:, 1], xyz[:, 2])
+            self.anchors = Anchors(as_id_array([self.names[i] for i in ids]), xyz[:, 0], xyz[:, 1], xyz[:, 2])
             if self.loc is not None:
                 self.loc.set_anchors(self.anchors)
             self.log.info("anchors: %d from markers", len(ids))
@@ -323,7 +331,7 @@ def warm_up(config: str, bias_correction: bool = True) -> None:
 
         prof = get_profile()
     loc = OnlineLocator(a, config, LocatorConfig(unknown_anchor="skip"), profile=prof)
-    ids = a.anchor_id.astype(np.int64)  # the warm-up anchors are numbered 1 … 4
+    ids = a.anchor_id
     for k, t in enumerate((0.0, 0.1)):
         d = np.hypot(np.hypot(5.0 - a.x_m, 5.0 - a.y_m), 1.5 - a.z_m) + 0.01 * k
         loc.add_cycle(t, ids, d)
