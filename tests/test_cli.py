@@ -11,7 +11,7 @@ from forktrack.cli import main
 def test_links_json_scenario_b(capsys):
     assert main(["links", "scenario-b", "--at", "10,10", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert [a["id"] for a in out["anchors"]] == [1, 2, 3, 4]
+    assert [a["id"] for a in out["anchors"]] == ["1", "2", "3", "4"]  # anchor ids are strings
     d = math.sqrt(6**2 + 6**2 + 1.5**2)  # tag (10, 10, 1.5) to anchors at (4|16, 4|16, 3)
     for a in out["anchors"]:
         assert a["class"] == "los"
@@ -21,9 +21,9 @@ def test_links_json_scenario_b(capsys):
 def test_links_corridor_hard_and_out(capsys):
     assert main(["links", "corridor", "--at", "9.5,1.2", "--json"]) == 0
     out = {a["id"]: a for a in json.loads(capsys.readouterr().out)["anchors"]}
-    assert out[1]["class"] == "los" and out[1]["distance_m"] == 8.7
-    assert out[3]["class"] == "nlos_hard" and out[3]["path_m"] == round(math.hypot(6.5, 4.9), 6)
-    assert out[2]["class"] == "out" and out[2]["path_m"] is None
+    assert out["1"]["class"] == "los" and out["1"]["distance_m"] == 8.7
+    assert out["3"]["class"] == "nlos_hard" and out["3"]["path_m"] == round(math.hypot(6.5, 4.9), 6)
+    assert out["2"]["class"] == "out" and out["2"]["path_m"] is None
 
 
 def test_links_table_and_z(capsys):

@@ -50,7 +50,7 @@ def test_online_init_late_and_unknown_anchor(run_b):
     inp = run_b
     loc = OnlineLocator(inp.anchors, "uwb+imu", LocatorConfig(unknown_anchor="skip"))
     assert loc.add_imu(0.0, 0.0, 0.0, 0.3, 0.0) == Step.SKIPPED  # before init: seeds θ only
-    assert loc.add_cycle(0.0, np.array([1, 2]), np.array([4.0, 9.0])) == Step.SKIPPED  # < 3 ranges
+    assert loc.add_cycle(0.0, np.array(["1", "2"]), np.array([4.0, 9.0])) == Step.SKIPPED  # < 3 ranges
     r = inp.ranges
     s = r.seq == r.seq[0]
     assert loc.add_cycle(0.1, r.anchor_id[s], r.range_m[s]) == Step.INIT

@@ -108,18 +108,19 @@ def test_real_rosbag_reads_forktrack_bag(tmp_path):
         "/gtec/gazebo/px4flow": ["mavros_msgs/OpticalFlowRad", len(run.flow)],
         "/gtec/gazebo/pos": ["geometry_msgs/PoseWithCovarianceStamped", len(run.truth)],
         "/forktrack/meta": ["std_msgs/String", 1],
+        "/gtec/odom": ["nav_msgs/Odometry", len(run.odom)],
     }
     assert got["md5"]["gtec_msgs/Ranging"] == rm.md5sum(rm.RANGING) == "d30ca10e8481651a0f8849efb5e0d638"
     assert got["md5"]["mavros_msgs/OpticalFlowRad"] == "65d93e03c6188c7ee30415b2a39ad40d"
     r = run.ranges
     for k, (t_ns, aid, tag, rng_mm, seq, rss, err) in enumerate(got["ranging"]):
-        assert t_ns == round(r.t_s[k] * 1e9) and aid == r.anchor_id[k] and tag == 0
+        assert t_ns == round(r.t_s[k] * 1e9) and str(aid) == r.anchor_id[k] and tag == 0
         assert rng_mm == round(r.range_m[k] * 1000) and seq == r.seq[k] and rss == r.rss_dbm[k] and err == 0.0
     for k, (t_ns, frame, ax, wz, qz, qw) in enumerate(got["imu"]):
         assert t_ns == round(run.imu.t_s[k] * 1e9) and frame == "imu_link"
         assert ax == run.imu.ax_mps2[k] and wz == run.imu.wz_radps[k]
         assert np.arctan2(2 * qw * qz, 1 - 2 * qz * qz) == pytest.approx(run.imu.yaw_rad[k], abs=1e-12)
-    assert [m[0] for m in got["markers"]] == run.anchors.anchor_id.tolist()
+    assert [str(m[0]) for m in got["markers"]] == run.anchors.anchor_id.tolist()
     assert [m[1:4] for m in got["markers"]] == run.anchors.positions().tolist()
 
 
