@@ -58,8 +58,19 @@ def as_id_array(values: Iterable | np.ndarray) -> np.ndarray:
         return a
     if a.dtype.kind in "iu":
         return np.char.mod("%d", a.ravel()).astype(str) if a.size else np.zeros(0, dtype="<U1")
-    flat = [canonical_id(v) for v in np.ravel(a).tolist()]
-    return np.array(flat, dtype=str) if flat else np.zeros(0, dtype="<U1")
+    return canonical_ids(np.ravel(a))
+
+
+def canonical_ids(values: np.ndarray) -> np.ndarray:
+    """Canonical ids of a 1-D array of cells (str, int, float or objects), always re-canonicalised;
+    each distinct cell is converted once (a log has millions of rows but a handful of ids)."""
+    values = np.asarray(values)
+    if values.size == 0:
+        return np.zeros(0, dtype="<U1")
+    if values.dtype.kind not in "US":  # objects (ints, floats, strings from YAML): one by one
+        return np.array([canonical_id(v) for v in values.tolist()], dtype=str)
+    unique, inverse = np.unique(values.astype(str), return_inverse=True)
+    return np.array([canonical_id(v) for v in unique.tolist()], dtype=str)[inverse.ravel()]
 
 
 def natural_key(anchor_id: str) -> tuple:

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..anchor_ids import as_id_array, canonical_id
+from ..anchor_ids import canonical_id, canonical_ids
 from ..errors import DataError
 from ..streams import LINK_CLASS_NAMES
 from .log_report import LogReport
@@ -138,7 +138,7 @@ def _is_integral(values: np.ndarray) -> np.ndarray:
 def _id_cells(path: Path, cells, name: str, lines) -> np.ndarray:
     """Canonical anchor ids of a column of cells (forktrack.anchor_ids); an empty cell is an error."""
     try:
-        return as_id_array(np.asarray(cells, dtype=object))
+        return canonical_ids(np.asarray(cells, dtype=str))
     except ValueError:
         for i, c in enumerate(cells):
             try:
@@ -196,7 +196,7 @@ def _fast_chunk(texts: list[str], index: dict[str, int], width: int, spec: dict[
     for k, cells in labels.items():
         if spec[k].kind == "id":
             try:
-                out[k] = as_id_array(cells.astype(object))
+                out[k] = canonical_ids(cells)
             except ValueError:
                 return None
             continue
