@@ -56,7 +56,8 @@ def test_batch_initialises_from_a_window(log):
     # the fix equals a multilateration over the latest range of each anchor in that window
     sel = (ranges.t_s >= info.t_start_s) & (ranges.t_s <= info.t_end_s)
     assert np.unique(ranges.anchor_id[sel]).shape[0] == info.n_anchors == np.count_nonzero(sel)
-    rows = np.searchsorted(anchors.anchor_id, ranges.anchor_id[sel])
+    row_of = {a: j for j, a in enumerate(anchors.anchor_id.tolist())}  # ids are strings (any anchor id)
+    rows = np.array([row_of[a] for a in ranges.anchor_id[sel].tolist()])
     p, _ = multilaterate(anchors.positions()[rows], ranges.range_m[sel], np.full(rows.shape[0], 0.1), TAG_Z)
     np.testing.assert_allclose([est.x_m[0], est.y_m[0]], p, atol=1e-12)
     # the truck stands still at the start: the fix is within a metre of the RTK truth

@@ -54,8 +54,9 @@ from .scenario import LoadedScenario, load_scenario
 from .simulation import SimulatedRun, simulate_run
 from .streams import LINK_CLASS_NAMES, LinkClass, RangeStream
 
-#: configurations whose state observes the heading (UWB alone cannot: paper §7)
-HEADING_SENSORS = frozenset({"imu", "flow"})
+#: configurations whose state observes the heading (UWB alone cannot: paper §7; the truck's speed
+#: along its heading ties the heading to the UWB velocity)
+HEADING_SENSORS = frozenset({"imu", "flow", "odom"})
 #: the evaluation rule of simulated runs (forktrack.evaluation): the paper's UWB cycles
 SIMULATED_RULE = UWB_UPDATES
 
@@ -197,10 +198,8 @@ def evaluate_config(
         ranges, evidence = _oracle_inputs(run, ranges, bias_correction)
     elif strategy is not None and strategy.evidence_required:
         ranges, evidence, cls_counts = _classifier_inputs(run, ranges, bias_correction, cache)
-    est = run_locator(
-        run.anchors, ranges, run.imu, run.flow, config, cfg, evidence=evidence,
-        odom=getattr(run, "odom", None),
-    )  # fmt: skip
+    odom = run.odom if "odom" in sensors else None
+    est = run_locator(run.anchors, ranges, run.imu, run.flow, config, cfg, evidence=evidence, odom=odom)
     if not np.any(est.sensor == int(ObsKind.RANGE)):
         raise ForktrackError(f"configuration {config!r} never initialised (no UWB cycle with >= 3 ranges)")
     track = Track.from_estimate(est, with_yaw=bool(sensors & HEADING_SENSORS))

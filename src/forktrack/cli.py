@@ -127,13 +127,21 @@ def locate_cmd(
     run_dir: Annotated[
         Path | None, typer.Argument(help="A run directory written by `simulate` (or use --ranges/--anchors).")
     ] = None,
-    config: Annotated[str, typer.Option("--config", help="Locator configuration.")] = "uwb",
+    config: Annotated[
+        str | None,
+        typer.Option(
+            "--config", help="Locator configuration (default: uwb on a run, <sensors>+nlos on logs)."
+        ),
+    ] = None,
     out: Annotated[Path, typer.Option("--out", help="Output directory (created).")] = Path("locate-out"),
     ranges: Annotated[Path | None, typer.Option("--ranges", help="Range log CSV (docs/logs.md).")] = None,
     anchors: Annotated[Path | None, typer.Option("--anchors", help="Anchors CSV.")] = None,
     imu: Annotated[Path | None, typer.Option("--imu", help="IMU log CSV.")] = None,
     flow: Annotated[Path | None, typer.Option("--flow", help="Optical-flow log CSV.")] = None,
     truth: Annotated[Path | None, typer.Option("--truth", help="Truth trajectory CSV (for metrics).")] = None,
+    odom: Annotated[
+        Path | None, typer.Option("--odom", help="Wheel odometry CSV t_s,speed_mps,yaw_rate_radps.")
+    ] = None,
     tag_z: Annotated[float | None, typer.Option("--tag-z", help="Tag height z̄ [m] (eq. 4).")] = None,
     flow_arm: Annotated[
         str | None, typer.Option("--flow-lever-arm", help="Flow camera X,Y in the body frame [m].")
@@ -149,6 +157,12 @@ def locate_cmd(
     bag_out: Annotated[
         Path | None, typer.Option("--bag-out", help="Write inputs + /gtec/kfpos estimates to .bag/.mcap.")
     ] = None,
+    calibration: Annotated[
+        Path | None,
+        typer.Option(
+            "--calibration", help="Per-anchor range calibration (CSV anchor_id,offset_m,scale or YAML)."
+        ),
+    ] = None,
     init_window: Annotated[
         float | None,
         typer.Option("--init-window", min=0.0, help="Initialisation window [s] (default: from range rate)."),
@@ -161,7 +175,7 @@ def locate_cmd(
     ] = False,
 ) -> None:
     """Run the IEKF locator on a simulated run, a ROS bag / MCAP, or CSV logs; write estimate.csv."""
-    from .commands.locate import Geometry, LogPaths, is_bag, load_inputs, locate
+    from .commands.locate import Geometry, LogPaths, default_config, is_bag, load_inputs, locate
     from .locator_config import load_locator_file
 
     section = load_locator_file(locator_config) if locator_config is not None else None
@@ -169,7 +183,7 @@ def locate_cmd(
     paths = None
     bag_input = run_dir is not None and is_bag(run_dir)
     if bag_input:
-        if any(p is not None for p in (ranges, imu, flow, truth)):
+        if any(p is not None for p in (ranges, imu, flow, truth, odom)):
             reason = "a bag brings its own streams (only --anchors goes with it)"
             raise ForktrackError(reason, field="--ranges")
     elif topic:
@@ -177,9 +191,9 @@ def locate_cmd(
     elif ranges is not None or anchors is not None:
         if ranges is None or anchors is None:
             raise ForktrackError("CSV logs need both --ranges and --anchors", field="--ranges")
-        paths = LogPaths(ranges, anchors, imu, flow, truth)
-    elif any(p is not None for p in (imu, flow, truth)):
-        raise ForktrackError("--imu/--flow/--truth go with --ranges and --anchors", field="--imu")
+        paths = LogPaths(ranges, anchors, imu, flow, truth, odom)
+    elif any(p is not None for p in (imu, flow, truth, odom)):
+        raise ForktrackError("--imu/--flow/--odom/--truth go with --ranges and --anchors", field="--imu")
     arm = _parse_xy(flow_arm, "--flow-lever-arm") if flow_arm is not None else None
     if bag_input:
         from .commands.locate import load_bag
@@ -187,6 +201,7 @@ def locate_cmd(
         inputs = load_bag(run_dir, topic or [], anchors)
     else:
         inputs = load_inputs(run_dir, paths)
+    config = config or default_config(inputs, real_log=bag_input or paths is not None)
     result = locate(
         inputs,
         config,
@@ -195,6 +210,7 @@ def locate_cmd(
         profile=profile,
         bias_correction=not no_bias_correction,
         bag_out=bag_out,
+        calibration=calibration,
         init_window_s=init_window,
         locator_section=section,
         smooth=smooth,
@@ -753,6 +769,31 @@ def fleet_campaign_cmd(
 
     typer.echo(capacity_table(summary))
     typer.echo(f"wrote {out}/summary.json, capacity.csv, capacity.md and figures in {wall:.1f} s")
+
+
+# --- calibrate (issue 9: real device logs) ------------------------------------------------------
+@app.command("calibrate")
+def calibrate_cmd(
+    ranges: Annotated[Path, typer.Option("--ranges", help="Range log CSV (docs/logs.md).")],
+    anchors: Annotated[Path, typer.Option("--anchors", help="Anchors CSV.")],
+    truth: Annotated[Path, typer.Option("--truth", help="Truth trajectory CSV t_s,x_m,y_m.")],
+    out: Annotated[Path, typer.Option("--out", help="Calibration file to write (.yaml or .csv).")],
+    tag_z: Annotated[float | None, typer.Option("--tag-z", help="Tag height z̄ [m].")] = None,
+    min_rows: Annotated[int, typer.Option("--min-rows", help="Fewest ranges per anchor.")] = 30,
+) -> None:
+    """Estimate per-anchor range offset and scale (range_true = (range − offset) / scale) from a
+    recording with truth, by robust (Huber) regression; writes a file for `locate --calibration`."""
+    from .anchor_ids import natural_sorted
+    from .commands.calibrate import calibrate
+
+    cal = calibrate(ranges, anchors, truth, out, tag_z_m=tag_z, min_rows=min_rows)
+    for aid in natural_sorted(cal.anchors):
+        c = cal.anchors[aid]
+        typer.echo(
+            f"anchor {aid}: offset {c.offset_m:+.4f} m, scale {c.scale:.5f}, "
+            f"σ {c.sigma_m:.4f} m, {c.rows} rows"
+        )
+    typer.echo(f"wrote {out}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,8 +19,17 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
+from .anchor_ids import canonical_id, natural_sorted
 from .errors import ScenarioError
 from .locator_config import LocatorFieldError, LocatorSection
 from .yaml_input import format_loc, read_yaml
@@ -74,10 +83,20 @@ class Building(_Model):
         return min(xs), min(ys), max(xs), max(ys)
 
 
-class Anchor(_Model):
-    """A UWB anchor: id (gtec_msgs/Ranging.anchorId is int16) and world position [m]."""
+def _anchor_id(value: object) -> str:
+    if isinstance(value, list | dict | None):
+        raise ValueError("an anchor id is a number or a string")
+    return canonical_id(value)
 
-    id: Annotated[int, Field(ge=0, le=32767)]
+
+#: an anchor id: an integer or a string in the YAML, kept as its canonical string (forktrack.anchor_ids)
+AnchorId = Annotated[str, BeforeValidator(_anchor_id)]
+
+
+class Anchor(_Model):
+    """A UWB anchor: id (an integer or a string, :mod:`forktrack.anchor_ids`) and world position [m]."""
+
+    id: AnchorId
     x: Finite
     y: Finite
     z: Finite
@@ -117,6 +136,20 @@ class UwbSensor(_Model):
     profile: str = "gtec-2020"
     nlos_soft_max_thickness_m: Positive = 0.25
     max_range_m: Positive | None = None
+    #: ``simultaneous``: every anchor ranged at the cycle stamp (the paper's plugin);
+    #: ``round_robin``: one anchor per slot, anchor j of a cycle at t_cycle + j·slot_s (real TWR tags)
+    schedule: Literal["simultaneous", "round_robin"] = "simultaneous"
+    #: round-robin slot [s], a multiple of the simulation step; default 1 / (rate_hz · M) rounded
+    #: down to a whole number of steps
+    slot_s: Positive | None = None
+
+    def slot_steps(self, step_hz: float, n_anchors: int) -> int:
+        """Simulation steps per round-robin slot (0 for the simultaneous schedule)."""
+        if self.schedule == "simultaneous":
+            return 0
+        if self.slot_s is None:
+            return max(math.floor(step_hz / (self.rate_hz * max(n_anchors, 1)) + 1e-9), 1)
+        return round(self.slot_s * step_hz)
 
 
 class ImuSensor(_Model):
@@ -177,10 +210,25 @@ class FlowSensor(_Model):
     failed_message: Literal["zero", "none"] = "zero"  #: failed frames: quality-0 message or none
 
 
+class OdomSensor(_Model):
+    """Wheel odometry / truck speed (sensors/odom.py has the model): scale error, white noise,
+    slip while spinning. Defaults: a CAN-bus speed good to ~2 cm/s, 1 % wheel-size spread."""
+
+    rate_hz: Positive = 50.0
+    speed_scale_error: Annotated[float, Field(gt=-0.5, lt=0.5)] = 0.0
+    speed_scale_sigma: NonNegative = 0.01
+    speed_noise_sigma_mps: NonNegative = 0.02
+    yaw_rate_noise_sigma_radps: NonNegative = 0.005
+    slip_min_yaw_rate_radps: Positive = 0.3
+    slip_speed_sigma_mps: NonNegative = 0.05
+    slip_yaw_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.05
+
+
 class Sensors(_Model):
     uwb: UwbSensor = UwbSensor()
     imu: ImuSensor = ImuSensor()
     flow: FlowSensor = FlowSensor()
+    odom: OdomSensor = OdomSensor()
 
 
 # -------------------------------------------------------------------------------------------- scene
@@ -249,7 +297,7 @@ class SurveyPoint(_Model):
     x: Finite
     y: Finite
     z: Finite | None = None
-    expected: dict[int, LinkLabel] = {}
+    expected: dict[AnchorId, LinkLabel] = {}
 
 
 # ------------------------------------------------------------------ fleet, channel access (issue 13)
@@ -407,7 +455,7 @@ class Scenario(_Model):
         if not (xmin < s.x < xmax and ymin < s.y < ymax):
             raise _FieldError("vehicle.start", f"start ({s.x}, {s.y}) is outside the building")
         step = self.simulation.step_hz
-        for name in ("uwb", "imu", "flow"):
+        for name in ("uwb", "imu", "flow", "odom"):
             rate = getattr(self.sensors, name).rate_hz
             ratio = step / rate
             if rate > step or abs(ratio - round(ratio)) > 1e-9:
@@ -415,13 +463,29 @@ class Scenario(_Model):
                     f"sensors.{name}.rate_hz",
                     f"{rate} Hz must divide the simulation step rate {step} Hz",
                 )
+        self._check_slots(step)
         unknown = {aid for p in self.survey for aid in p.expected} - {a.id for a in self.anchors}
         if unknown:
-            raise _FieldError("survey", f"unknown anchor id(s) {sorted(unknown)}")
+            raise _FieldError("survey", f"unknown anchor id(s) {natural_sorted(unknown)}")
         self.channel_access.check(step)
         return self
 
-    def anchor_ids(self) -> list[int]:
+    def _check_slots(self, step_hz: float) -> None:
+        uwb = self.sensors.uwb
+        if uwb.schedule != "round_robin":
+            return
+        if uwb.slot_s is not None and abs(uwb.slot_s * step_hz - round(uwb.slot_s * step_hz)) > 1e-6:
+            raise _FieldError(
+                "sensors.uwb.slot_s", f"{uwb.slot_s} s is not a multiple of the step 1/{step_hz} s"
+            )
+        k, m = uwb.slot_steps(step_hz, len(self.anchors)), len(self.anchors)
+        if k * m / step_hz > 1.0 / uwb.rate_hz + 1e-9:
+            raise _FieldError(
+                "sensors.uwb.slot_s",
+                f"{m} anchors × {k / step_hz} s slots exceed the {1.0 / uwb.rate_hz} s cycle of rate_hz",
+            )
+
+    def anchor_ids(self) -> list[str]:
         return [a.id for a in self.anchors]
 
 

@@ -1,7 +1,8 @@
 """One simulated run: scenario → route replay → truth → link tracer + sensors → streams.
 
-Seed tree (docs/conventions.md): a run's ``SeedSequence`` is spawned into five children, in this
-order, for actuation noise, UWB, IMU, flow and the UWB first-path power (added last, issue 6);
+Seed tree (docs/conventions.md): a run's ``SeedSequence`` is spawned into six children, in this
+order, for actuation noise, UWB, IMU, flow, the UWB first-path power (issue 6) and odometry
+(issue 9), each added last;
 adding a consumer at the end never changes the draws of the others, and the same seed gives the
 same streams bit for bit.
 
@@ -16,18 +17,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .anchor_ids import as_id_array
 from .channel import ChannelProfile, get_profile
 from .errors import RouteError
 from .geometry import body_to_world
 from .scenario import LoadedScenario, Scenario
 from .scene import LinkTrace, Scene, build_scene, trace_links
 from .sensors import ImuBias, sample_indices, simulate_flow, simulate_imu, simulate_ranges
+from .sensors.odom import simulate_odom
 from .sensors.uwb import simulate_first_path
-from .streams import Anchors, FlowStream, ImuStream, RangeStream, Truth
+from .streams import Anchors, FlowStream, ImuStream, OdomStream, RangeStream, Truth
 from .vehicle import Actuation, CommandLog, Limits, compile_route, read_command_log, simulate_truth
 
 #: order of the children spawned from a run's SeedSequence
-SEED_CHILDREN = ("actuation", "uwb", "imu", "flow", "uwb_fp")
+SEED_CHILDREN = ("actuation", "uwb", "imu", "flow", "uwb_fp", "odom")
 
 
 @dataclass(frozen=True)
@@ -48,6 +51,7 @@ class SimulatedRun:
     fp_dbm: np.ndarray | None = None
     #: the IMU's drawn biases and yaw error of this run (truth; for diagnostics and filter tests)
     imu_bias: ImuBias | None = None
+    odom: OdomStream | None = None  #: wheel odometry (sensors/odom.py)
 
 
 def scene_of(scn: Scenario) -> Scene:
@@ -59,7 +63,7 @@ def scene_of(scn: Scenario) -> Scene:
 
 def anchors_of(scn: Scenario) -> Anchors:
     return Anchors(
-        anchor_id=np.array([a.id for a in scn.anchors], dtype=np.int64),
+        anchor_id=as_id_array([a.id for a in scn.anchors]),
         x_m=np.array([a.x for a in scn.anchors], dtype=float),
         y_m=np.array([a.y for a in scn.anchors], dtype=float),
         z_m=np.array([a.z for a in scn.anchors], dtype=float),
@@ -213,23 +217,37 @@ def effective_profile(scn: Scenario, profile: ChannelProfile | None = None) -> C
     return profile
 
 
+def link_rows(scn: Scenario, n_truth: int, cycle_rows: np.ndarray) -> np.ndarray:
+    """(N, M) truth row of each link: the cycle row for the simultaneous schedule; for round robin
+    cycle row + j·(slot steps) for anchor j (clipped to the last truth row)."""
+    m = len(scn.anchors)
+    k = scn.sensors.uwb.slot_steps(scn.simulation.step_hz, m)
+    rows = cycle_rows[:, None] + k * np.arange(m)[None, :]
+    return np.minimum(rows, n_truth - 1)
+
+
 def trace_route(
     scn: Scenario, truth: Truth, profile: ChannelProfile
 ) -> tuple[np.ndarray, np.ndarray, LinkTrace]:
     """Link states at every UWB cycle of a truth trajectory: (cycle rows, tag xyz, LinkTrace).
-    ``profile`` must be the effective one (:func:`effective_profile`)."""
+    ``profile`` must be the effective one (:func:`effective_profile`). For the round-robin
+    schedule, link (n, j) is traced from the tag's position at its own slot (:func:`link_rows`)."""
     uwb = scn.sensors.uwb
     rows = sample_indices(len(truth), scn.simulation.step_hz, uwb.rate_hz)
     tag_xyz = tag_positions(scn, truth, rows)
-    links = trace_links(
-        scene_of(scn),
-        tag_xyz,
-        anchors_of(scn).positions(),
-        soft_max_thickness_m=uwb.nlos_soft_max_thickness_m,
-        max_range_m=profile.max_range_m,
-        **scn.scene.trace_kwargs(),
-    )
-    return rows, tag_xyz, links
+    kw = {"soft_max_thickness_m": uwb.nlos_soft_max_thickness_m, "max_range_m": profile.max_range_m,
+          **scn.scene.trace_kwargs()}  # fmt: skip
+    anchors = anchors_of(scn).positions()
+    if uwb.schedule == "simultaneous":
+        return rows, tag_xyz, trace_links(scene_of(scn), tag_xyz, anchors, **kw)
+    per_link = link_rows(scn, len(truth), rows)
+    scene = scene_of(scn)
+    parts = [
+        trace_links(scene, tag_positions(scn, truth, per_link[:, j]), anchors[j : j + 1], **kw)
+        for j in range(anchors.shape[0])
+    ]
+    cat = {f: np.concatenate([getattr(p, f) for p in parts], axis=1) for f in LinkTrace.__dataclass_fields__}
+    return rows, tag_xyz, LinkTrace(**cat)
 
 
 def _fp_curve():
@@ -260,12 +278,21 @@ def simulate_run(
     truth = on_step_grid(truth, step)
     rows, tag_xyz, links = trace_route(scn, truth, profile)
     anchors = anchors_of(scn)
+    round_robin = scn.sensors.uwb.schedule == "round_robin"
+    t_link = truth.t_s[link_rows(scn, len(truth), rows)] if round_robin else None
     ranges = simulate_ranges(
-        truth.t_s[rows], anchors.anchor_id, links.link_class, links.path_m, profile, rng["uwb"]
+        truth.t_s[rows],
+        anchors.anchor_id,
+        links.link_class,
+        links.path_m,
+        profile,
+        rng["uwb"],
+        t_link_s=t_link,
     )
     fp_dbm = simulate_first_path(
-        ranges, anchors.anchor_id, rows.shape[0], _fp_curve(), rng["uwb_fp"], profile=profile
-    )
+        ranges, anchors.anchor_id, rows.shape[0], _fp_curve(), rng["uwb_fp"], profile=profile,
+        links_per_seq=len(anchors) if round_robin else 1,
+    )  # fmt: skip
     imu, imu_bias = simulate_imu(
         truth, scn.sensors.imu, scn.vehicle.imu_lever_arm_m, rng["imu"], step_hz=step
     )
@@ -277,6 +304,7 @@ def simulate_run(
         rng["flow"],
         step_hz=step,
     )
+    odom = simulate_odom(truth, scn.sensors.odom, rng["odom"], step_hz=step)
     return SimulatedRun(
         truth=truth,
         anchors=anchors,
@@ -289,4 +317,5 @@ def simulate_run(
         profile=profile,
         fp_dbm=fp_dbm,
         imu_bias=imu_bias,
+        odom=odom,
     )

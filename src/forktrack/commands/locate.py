@@ -32,10 +32,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..calibration import read_calibration
 from ..campaign import HEADING_SENSORS, SIMULATED_RULE, correct_range_bias, stream_span
 from ..channel import get_profile
 from ..errors import DataError, ForktrackError
-from ..estimation import Estimate, LocatorConfig, ObsKind, parse_config, run_locator
+from ..estimation import SENSOR_CONFIGS, Estimate, LocatorConfig, ObsKind, parse_config, run_locator
 from ..evaluation import TRUTH_STAMPS, EvaluationResult, Scored, Track, score
 from ..io.atomic import atomic_write_text
 from ..io.run_dir import RUN_FORMAT, RunInputs, read_run_dir, read_streams
@@ -44,8 +45,11 @@ from ..locator_config import apply_section, config_dict, with_geometry
 #: the ``kind`` key of locate.json (what ``forktrack compare`` recognises)
 LOCATE_KIND = "forktrack-locate"
 SENSOR_LABELS = {
-    int(ObsKind.RANGE): "uwb", int(ObsKind.IMU): "imu", int(ObsKind.FLOW): "flow", int(ObsKind.ODOM): "odom"
-}  # fmt: skip
+    int(ObsKind.RANGE): "uwb",
+    int(ObsKind.IMU): "imu",
+    int(ObsKind.FLOW): "flow",
+    int(ObsKind.ODOM): "odom",
+}
 
 
 @dataclass(frozen=True)
@@ -55,6 +59,7 @@ class LogPaths:
     imu: Path | None = None
     flow: Path | None = None
     truth: Path | None = None
+    odom: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -67,7 +72,7 @@ class Geometry:
 
 def read_logs(paths: LogPaths) -> RunInputs:
     """Read generic CSV logs into the same structure a run directory gives."""
-    return read_streams(paths.anchors, paths.ranges, paths.imu, paths.flow, paths.truth)
+    return read_streams(paths.anchors, paths.ranges, paths.imu, paths.flow, paths.truth, odom_path=paths.odom)
 
 
 def _meta_geometry(meta: dict) -> dict:
@@ -113,6 +118,35 @@ def _profile_for(inputs: RunInputs, profile: str | None, bias_correction: bool):
     return get_profile(name) if name else None
 
 
+#: the robust strategy that real logs (CSV, bags) get by default (docs/logs.md)
+REAL_LOG_STRATEGY = "nlos"
+
+
+def default_config(inputs: RunInputs, real_log: bool) -> str:
+    """The configuration used when none is named: for a simulated run directory the paper's plain
+    ``uwb``; for a real log (CSV or bag) the largest sensor configuration its streams allow, with
+    the NLOS-robust strategy (``uwb+nlos``, ``uwb+imu+nlos``, …)."""
+    if not real_log:
+        return "uwb"
+    given = {"uwb"} | {s for s in ("imu", "flow", "odom") if getattr(inputs, s, None) is not None}
+    fits = [(len(s), name) for name, s in SENSOR_CONFIGS.items() if s <= given]
+    best = max(fits, key=lambda f: f[0])[1]
+    return f"{best}+{REAL_LOG_STRATEGY}"
+
+
+def apply_calibration(inputs: RunInputs, path: Path | None) -> tuple[RunInputs, dict | None]:
+    """The inputs with the calibration file's per-anchor offset and scale applied to the ranges."""
+    if path is None:
+        return inputs, None
+    cal = read_calibration(path)
+    cal.check_anchors(inputs.anchors)
+    ranges, counts = cal.apply(inputs.ranges)
+    if counts["uncalibrated"]:
+        inputs.report.notes.append(f"{path.name}: {counts['uncalibrated']} ranges to uncalibrated anchors")
+    info = {"file": str(path), "rows_corrected": counts, **cal.as_dict()}
+    return dataclasses.replace(inputs, ranges=ranges), info
+
+
 def _check_config(config: str, inputs: RunInputs) -> None:
     try:
         sensors, strategy = parse_config(config)
@@ -121,8 +155,7 @@ def _check_config(config: str, inputs: RunInputs) -> None:
     if strategy is not None and strategy.evidence_required:
         reason = f"configuration {config!r} needs per-range NLOS evidence from a classifier"
         raise ForktrackError(reason, field="--config")
-    odom = getattr(inputs, "odom", None)
-    for sensor, stream in (("imu", inputs.imu), ("flow", inputs.flow), ("odom", odom)):
+    for sensor, stream in (("imu", inputs.imu), ("flow", inputs.flow), ("odom", inputs.odom)):
         if sensor in sensors and stream is None:
             raise ForktrackError(
                 f"configuration {config!r} needs {sensor} data (give --{sensor})", field="--config"
@@ -177,24 +210,31 @@ def locate(
     profile: str | None,
     bias_correction: bool,
     bag_out: Path | None = None,
+    calibration: Path | None = None,
     init_window_s: float | None = None,
     locator_section=None,
     smooth: bool = False,
 ) -> dict:
     """Run the locator on ``inputs`` and write estimate.csv and locate.json to ``out`` (and, with
     ``bag_out``, the inputs plus ``/gtec/kfpos`` estimates to a bag). ``locator_section`` is a
-    validated ``--locator-config`` (:func:`forktrack.locator_config.load_locator_file`)."""
+    validated ``--locator-config`` (:func:`forktrack.locator_config.load_locator_file`);
+    ``calibration``: a per-anchor range calibration file applied before the profile's bias
+    correction and the filter."""
     if bag_out is not None:
         from ..io.rosbag_write import bag_version
 
         bag_version(bag_out)
     _check_config(config, inputs)
+    inputs, cal_info = apply_calibration(inputs, calibration)
     cfg = effective_locator_config(inputs, geometry, locator_section)
     prof = _profile_for(inputs, profile, bias_correction)
     ranges = correct_range_bias(inputs.ranges, prof) if prof is not None else inputs.ranges
+    extra = {"odom": inputs.odom} if "odom" in parse_config(config)[0] else {}
+    if inputs.odom is not None and not extra:
+        inputs.report.notes.append(f"odometry read ({len(inputs.odom)} rows) but {config!r} does not use it")
     est = run_locator(
         inputs.anchors, ranges, inputs.imu, inputs.flow, config, cfg, init_window_s=init_window_s,
-        odom=getattr(inputs, "odom", None), keep_covariance=smooth,
+        keep_covariance=smooth, **extra,
     )  # fmt: skip
     if len(est) == 0:
         raise DataError(
@@ -208,6 +248,7 @@ def locate(
         "kind": LOCATE_KIND,
         "config": config,
         "range_bias_correction": prof.name if prof is not None else None,
+        "calibration": cal_info,
         "locator": locator,
         "updates": len(est),
         "counts": est.counts,

@@ -1,6 +1,6 @@
 """``forktrack simulate``: one replay of a scenario written as a run directory.
 
-A run directory holds ``truth.csv``, ``ranges.csv``, ``imu.csv``, ``flow.csv``, ``anchors.csv``,
+A run directory holds ``truth.csv``, ``ranges.csv``, ``imu.csv``, ``flow.csv``, ``odom.csv``, ``anchors.csv``,
 ``meta.json`` (what the locator needs to know about the vehicle and the channel profile) and the
 scene picture ``scene.png`` / ``scene.svg``. Every file is written atomically. With ``bag``, the
 same run also goes to a ROS 1 bag or a ROS 2 MCAP file on the paper's topics (docs/ros.md).
@@ -48,7 +48,12 @@ def run_meta(loaded: LoadedScenario, run: SimulatedRun, seed: int) -> dict:
             "flow": scn.sensors.flow.rate_hz,
         },
         "duration_s": float(run.truth.t_s[-1]),
-        "counts": {"ranges": len(run.ranges), "imu": len(run.imu), "flow": len(run.flow)},
+        "counts": {
+            "ranges": len(run.ranges),
+            "imu": len(run.imu),
+            "flow": len(run.flow),
+            "odom": len(run.odom),
+        },
     }
 
 
@@ -62,7 +67,7 @@ def write_scene_picture(loaded: LoadedScenario, run: SimulatedRun, path: Path) -
         run.anchors.positions()[:, :2],
         path,
         f"{loaded.name}: anchor link states along the route",
-        anchor_ids=[int(i) for i in run.anchors.anchor_id],
+        anchor_ids=run.anchors.anchor_id.tolist(),
     )
 
 
@@ -74,8 +79,9 @@ def bag_content(loaded: LoadedScenario, run: SimulatedRun, seed: int):
 
     return BagContent(
         anchors=run.anchors, tag_id=loaded.scenario.sensors.uwb.tag_id, ranges=run.ranges, imu=run.imu,
-        flow=run.flow, truth=truth_track(run.truth), link_t_s=run.cycle_t_s, link_class=run.links.link_class,
-        meta=run_meta(loaded, run, seed), building=building_cubes(loaded.scenario),
+        flow=run.flow, odom=run.odom, truth=truth_track(run.truth), link_t_s=run.cycle_t_s,
+        link_class=run.links.link_class, meta=run_meta(loaded, run, seed),
+        building=building_cubes(loaded.scenario),
     )  # fmt: skip
 
 
@@ -98,7 +104,14 @@ def simulate_to_dir(
     run = simulate_run(loaded, seed, profile=prof)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    for name, stream in (("truth", run.truth), ("ranges", run.ranges), ("imu", run.imu), ("flow", run.flow)):
+    streams = (
+        ("truth", run.truth),
+        ("ranges", run.ranges),
+        ("imu", run.imu),
+        ("flow", run.flow),
+        ("odom", run.odom),
+    )
+    for name, stream in streams:
         write_stream_csv(stream, out / f"{name}.csv")
         written.append(out / f"{name}.csv")
     write_anchors_csv(run.anchors, out / "anchors.csv")

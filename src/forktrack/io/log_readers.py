@@ -17,9 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..anchor_ids import as_id_array, natural_order
 from ..errors import DataError
-from ..streams import Anchors, FlowStream, ImuStream, RangeStream, Truth
-from .csv_table import _INT, CHUNK_ROWS, UNKNOWN_LINK_CLASS, _bad_cell, _Col, _read_table, _spec, _Table
+from ..streams import Anchors, FlowStream, ImuStream, OdomStream, RangeStream, Truth
+from .csv_table import _ID, _INT, CHUNK_ROWS, UNKNOWN_LINK_CLASS, _bad_cell, _Col, _read_table, _spec, _Table
 from .log_report import LogReport
 
 __all__ = ["CHUNK_ROWS", "UNKNOWN_LINK_CLASS", "LogReport"]
@@ -55,10 +56,29 @@ def _duplicates(key: list[np.ndarray], value: list[np.ndarray]) -> tuple[np.ndar
     return exact, conflict
 
 
+#: a stamp this far [s] before an earlier row's is a clock jump (a reset, a time-zone change): refused
+CLOCK_JUMP_S = 60.0
+
+
+def _check_clock(tab: _Table, idx: np.ndarray, t: np.ndarray) -> None:
+    if t.size < 2:
+        return
+    back = np.maximum.accumulate(t)[:-1] - t[1:]
+    k = int(np.argmax(back))
+    if back[k] > CLOCK_JUMP_S:
+        reason = (
+            f"t_s goes back by {back[k]:.1f} s (to {t[k + 1]:.3f} s after {t[: k + 1].max():.3f} s): "
+            f"a clock jump; split the log at this line or fix its stamps"
+        )
+        raise _bad_cell(tab.path, int(tab.line[idx[k + 1]]), "t_s", reason)
+
+
 def _tidy(tab: _Table, report: LogReport, kind: str, keep: np.ndarray, *, seq=None, key_of=None, values=None):
-    """Kept rows sorted stably by time (then ``seq``), duplicates dropped; returns row indices."""
+    """Kept rows sorted stably by time (then ``seq``), duplicates dropped; returns row indices.
+    A backward jump of more than :data:`CLOCK_JUMP_S` is refused (DataError naming the line)."""
     idx = np.flatnonzero(keep)
     t = tab.cols["t_s"][idx]
+    _check_clock(tab, idx, t)
     behind = int(np.count_nonzero(t[1:] < np.maximum.accumulate(t)[:-1])) if t.size else 0
     order = np.lexsort((seq[idx], t)) if seq is not None else np.argsort(t, kind="stable")
     idx = idx[order]
@@ -96,7 +116,7 @@ def _drop_nonfinite(report, kind, tab: _Table, keep, names) -> None:
 
 
 RANGE_SPEC = _spec(
-    "t_s range_m", nan="rss_dbm", anchor_id=_INT, seq=_Col("i", required=False),
+    "t_s range_m", nan="rss_dbm", anchor_id=_ID, seq=_Col("i", required=False),
     link_class=_Col("label", required=False, default=UNKNOWN_LINK_CLASS),
 )  # fmt: skip
 
@@ -107,21 +127,39 @@ def _batch_ids(t: np.ndarray, seq: np.ndarray | None) -> np.ndarray:
     return np.concatenate([[0], np.cumsum(key[1:] != key[:-1])]) if key.size else np.zeros(0, np.int64)
 
 
-def _drop_unknown_anchors(report: LogReport, tab: _Table, keep: np.ndarray, anchor_ids: set[int]) -> None:
+def _drop_unknown_anchors(report: LogReport, tab: _Table, keep: np.ndarray, anchor_ids) -> None:
     aid = tab.cols["anchor_id"]
-    unknown = keep & ~np.isin(aid, np.fromiter(anchor_ids, np.int64, len(anchor_ids)))
+    unknown = keep & ~np.isin(aid, as_id_array(list(anchor_ids)))
     if not unknown.any():
         return
     ids, counts = np.unique(aid[unknown], return_counts=True)
-    for i, c in zip(ids.tolist(), counts.tolist(), strict=True):
+    order = natural_order(ids)
+    for i, c in zip(ids[order].tolist(), counts[order].tolist(), strict=True):
         report.skip("ranges", f"unknown anchor id {i}", c)
     n = int(counts.sum())
-    report.notes.append(f"{tab.path.name}: {n} ranges skipped for unknown anchor ids {ids.tolist()}")
+    names = ", ".join(ids[order].tolist())
+    report.notes.append(f"{tab.path.name}: {n} ranges skipped for unknown anchor ids [{names}]")
     keep &= ~unknown
 
 
-def read_ranges_csv(path: str | Path, anchor_ids: set[int] | None = None) -> tuple[RangeStream, LogReport]:
-    """Read a range log (docs/logs.md); with ``anchor_ids``, ranges to other anchors are skipped."""
+def _stale_repeats(anchor_id: np.ndarray, range_m: np.ndarray) -> np.ndarray:
+    """Rows (time-sorted) whose range equals the same anchor's previous range bit for bit: a device
+    re-reporting its last value (a stuck anchor, a stale buffer) rather than a new measurement —
+    with millimetre-or-finer resolution and centimetre noise, a true repeat is rare."""
+    order = np.argsort(anchor_id, kind="stable")
+    a, r = anchor_id[order], range_m[order]
+    repeat = np.concatenate([[False], (a[1:] == a[:-1]) & (r[1:] == r[:-1])])
+    out = np.zeros(anchor_id.shape[0], bool)
+    out[order] = repeat
+    return out
+
+
+def read_ranges_csv(
+    path: str | Path, anchor_ids=None, *, drop_stale: bool = False
+) -> tuple[RangeStream, LogReport]:
+    """Read a range log (docs/logs.md); with ``anchor_ids`` (a collection of ids, str or int),
+    ranges to other anchors are skipped; with ``drop_stale``, a range that repeats the same anchor's
+    previous range exactly is skipped and counted (stale)."""
     report = LogReport()
     tab = _read_table(path, RANGE_SPEC, report, "ranges")
     r = tab.cols["range_m"]
@@ -138,6 +176,11 @@ def read_ranges_csv(path: str | Path, anchor_ids: set[int] | None = None) -> tup
         return [_batch_ids(t, None if seq is None else seq[idx]), tab.cols["anchor_id"][idx]]
 
     idx = _tidy(tab, report, "ranges", keep, seq=seq, key_of=key_of, values=("t_s", "range_m"))
+    if drop_stale:
+        stale = _stale_repeats(tab.cols["anchor_id"][idx], tab.cols["range_m"][idx])
+        report.skip("ranges", "stale: repeats the anchor's previous range exactly", np.count_nonzero(stale))
+        report.rows_kept["ranges"] -= int(np.count_nonzero(stale))
+        idx = idx[~stale]
     if idx.size == 0:
         why = "".join(f"; {k.removeprefix('ranges: ')}: {n}" for k, n in report.skipped.items())
         raise DataError(f"no usable range rows ({tab.n} data rows{why})", file=tab.path)
@@ -152,7 +195,7 @@ def read_ranges_csv(path: str | Path, anchor_ids: set[int] | None = None) -> tup
 def read_anchors_csv(path: str | Path, *, report: LogReport | None = None) -> Anchors:
     """Read ``anchor_id,x_m,y_m,z_m``; every cell must be a finite number and ids unique."""
     report = report if report is not None else LogReport()
-    tab = _read_table(path, _spec("x_m y_m z_m", anchor_id=_INT), report, "anchors")
+    tab = _read_table(path, _spec("x_m y_m z_m", anchor_id=_ID), report, "anchors")
     if tab.n == 0:
         raise DataError("no anchors (header only)", file=tab.path)
     for name in ("x_m", "y_m", "z_m"):
@@ -163,9 +206,12 @@ def read_anchors_csv(path: str | Path, *, report: LogReport | None = None) -> An
     _, first = np.unique(aid, return_index=True)
     if first.size < aid.size:
         i = int(np.setdiff1d(np.arange(aid.size), first)[0])
-        first_line = int(tab.line[np.flatnonzero(aid == aid[i])[0]])
-        reason = f"duplicate anchor id {int(aid[i])} (first on line {first_line})"
-        raise DataError(reason, file=tab.path, field=f"line {int(tab.line[i])}")
+        j = int(np.flatnonzero(aid == aid[i])[0])
+        first_line = int(tab.line[j])
+        moved = any(tab.cols[c][i] != tab.cols[c][j] for c in ("x_m", "y_m", "z_m"))
+        what = f"anchor id {aid[i]} appears with two positions" if moved else f"duplicate anchor id {aid[i]}"
+        reason = f"{what} (first on line {first_line})"
+        raise DataError(reason, file=tab.path, field=f"line {int(tab.line[i])}, column anchor_id")
     report.rows_kept["anchors"] = report.rows_kept.get("anchors", 0) + tab.n
     return Anchors(**tab.cols)
 
@@ -219,3 +265,47 @@ def read_truth_csv(path: str | Path, *, report: LogReport | None = None) -> Trut
     _drop_nonfinite(report, "truth", tab, keep, ("x_m", "y_m"))
     idx = _tidy(tab, report, "truth", keep)
     return Truth(**{k: v[idx] for k, v in tab.cols.items()})
+
+
+ODOM_SPEC = _spec("t_s", nan="speed_mps yaw_rate_radps")
+
+
+def read_odom_csv(path: str | Path) -> tuple[OdomStream, LogReport]:
+    """Read wheel odometry ``t_s,speed_mps,yaw_rate_radps`` (docs/logs.md). Either value column may
+    be absent or have empty cells (NaN: that component is not used at that stamp), but at least one
+    must be in the header; rows with neither value, or a non-finite stamp, are skipped and counted."""
+    report = LogReport()
+    tab = _read_table(path, ODOM_SPEC, report, "odom")
+    if not {"speed_mps", "yaw_rate_radps"} & tab.present:
+        raise DataError("needs a speed_mps or a yaw_rate_radps column", file=tab.path, field="header")
+    keep = np.ones(tab.n, bool)
+    _drop(report, "odom", keep, ~np.isfinite(tab.cols["t_s"]), "t_s not finite")
+    for name in ("speed_mps", "yaw_rate_radps"):
+        bad = np.flatnonzero(np.isinf(tab.cols[name]))
+        if bad.size:
+            raise _bad_cell(tab.path, int(tab.line[bad[0]]), name, "infinite value")
+    both_nan = np.isnan(tab.cols["speed_mps"]) & np.isnan(tab.cols["yaw_rate_radps"])
+    _drop(report, "odom", keep, both_nan, "no value")
+    idx = _tidy(tab, report, "odom", keep)
+    if idx.size == 0:
+        raise DataError(f"no usable odometry rows ({tab.n} data rows)", file=tab.path)
+    return OdomStream(**{k: v[idx] for k, v in tab.cols.items()}), report
+
+
+CALIBRATION_SPEC = _spec(
+    "offset_m", nan="sigma_m rows", anchor_id=_ID, scale=_Col(required=False, default=1.0)
+)
+
+
+def read_calibration_csv(path: str | Path) -> list[tuple[str, str, dict]]:
+    """Rows of a calibration CSV ``anchor_id,offset_m[,scale][,sigma_m][,rows]`` as (``line N``,
+    anchor id, fields); the values are checked by :mod:`forktrack.calibration.model`."""
+    tab = _read_table(path, CALIBRATION_SPEC, LogReport(), "calibration")
+    out = []
+    for i in range(tab.n):
+        f = {"offset_m": float(tab.cols["offset_m"][i]), "scale": float(tab.cols["scale"][i])}
+        sigma, rows = float(tab.cols["sigma_m"][i]), float(tab.cols["rows"][i])
+        f["sigma_m"] = None if np.isnan(sigma) else sigma
+        f["rows"] = None if np.isnan(rows) else (int(rows) if rows.is_integer() else rows)
+        out.append((f"line {int(tab.line[i])}", str(tab.cols["anchor_id"][i]), f))
+    return out
