@@ -18,7 +18,9 @@ def results(tmp_path_factory):
     root = tmp_path_factory.mktemp("cmp")
     run = root / "run"
     assert main(["simulate", "scenario-b", "--seed", "3", "--out", str(run)]) == 0
-    logs = ["--ranges", str(run / "ranges.csv"), "--anchors", str(run / "anchors.csv"), "--tag-z", "1.5"]
+    # plain UWB (CSV logs default to the robust uwb+nlos): the scoring, not the strategy, is tested
+    logs = ["--ranges", str(run / "ranges.csv"), "--anchors", str(run / "anchors.csv"), "--tag-z", "1.5",
+            "--config", "uwb"]  # fmt: skip
     assert main(["locate", *logs, "--truth", str(run / "truth.csv"), "--out", str(root / "csv")]) == 0
     assert main(["locate", *logs, "--truth", str(run / "truth.csv"), "--out", str(root / "csv2")]) == 0
     assert main(["locate", str(run), "--config", "uwb+imu", "--out", str(root / "sim")]) == 0
