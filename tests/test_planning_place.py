@@ -82,7 +82,7 @@ def test_place_add_writes_scenario_report_and_pictures(tmp_path, scenario_dict, 
     rep = place_to_file(str(path), out, add=2, mount=str(csv), validate_runs=2, seed=3)
     placed = load_scenario(out)
     ids = [a.id for a in placed.scenario.anchors]
-    assert ids == [1, 2, 3, 4, 5, 6] and placed.scenario.name == "box-room-placed"
+    assert ids == ["1", "2", "3", "4", "5", "6"] and placed.scenario.name == "box-room-placed"
     new = {(a.x, a.y) for a in placed.scenario.anchors[4:]}
     assert new <= {(5, 0.3), (9.7, 4), (5, 7.7), (0.3, 4)}
     assert rep["objective"]["proposed"] <= rep["objective"]["greedy"]

@@ -41,12 +41,18 @@ PLAN_CELL_M = 0.25  #: cell of the before/after maps in the report [m]
 
 
 def _new_anchor_rows(scn, pl: Placement) -> list[dict]:
+    """Kept anchors (with ``--add``) plus the new ones. Anchor ids are strings: new anchors continue
+    the numbering when every kept id is an integer, and are named ``P1``, ``P2``, … otherwise."""
     rows = [a.model_dump() for a in scn.anchors] if pl.fixed_xyz.shape[0] else []
-    next_id = max((a.id for a in scn.anchors), default=0) + 1 if rows else 1
+    kept = [str(r["id"]) for r in rows]
+    numeric = all(k.lstrip("-").isdigit() for k in kept)
+    next_id = max((int(k) for k in kept), default=0) + 1 if numeric else 1
     for i, (x, y, z) in enumerate(pl.new_xyz):
-        rows.append(
-            {"id": next_id + i, "x": round(float(x), 4), "y": round(float(y), 4), "z": round(float(z), 4)}
-        )
+        new_id = str(next_id + i) if numeric else f"P{next_id + i}"
+        while new_id in kept:  # a kept anchor already named P<k>
+            next_id += 1
+            new_id = f"P{next_id + i}"
+        rows.append({"id": new_id, "x": round(float(x), 4), "y": round(float(y), 4), "z": round(float(z), 4)})
     return rows
 
 
