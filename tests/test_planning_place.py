@@ -89,7 +89,7 @@ def test_place_add_writes_scenario_report_and_pictures(tmp_path, scenario_dict, 
     v = rep["validation"]
     assert v["runs"] == 2 and v["seed"] == 2020 and v["verdict"] in ("better", "worse", "not distinguishable")
     assert v["mae_ratio"] == pytest.approx(v["proposed"]["mae_m"] / v["original"]["mae_m"], abs=1e-4)
-    assert json.loads((tmp_path / "res" / "placed.report.json").read_text())["anchors"][-1]["id"] == 6
+    assert json.loads((tmp_path / "res" / "placed.report.json").read_text())["anchors"][-1]["id"] == "6"
     assert "Validation by the filter" in (tmp_path / "res" / "placed.report.md").read_text()
     assert (tmp_path / "res" / "placed-figures" / "layout.png").exists()
     # same seed, same layout
