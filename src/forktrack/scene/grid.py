@@ -31,7 +31,7 @@ import numpy as np
 from numba import njit
 
 from forktrack.scene.building import Scene
-from forktrack.scene.clip import EPS_BOUNCE_M, EPS_CROSS_M
+from forktrack.scene.clip import EPS_BOUNCE_M, EPS_CROSS_M, aabb_miss, clip_prism
 from forktrack.scene.tracer import LinkTrace
 from forktrack.streams import LinkClass
 
@@ -76,40 +76,6 @@ def build_grid(scene: Scene, cell_m: float = 2.0) -> PrismGrid:
     start = np.zeros(nx * ny + 1, dtype=np.int64)
     np.add.at(start, cell + 1, 1)
     return PrismGrid(x0, y0, float(cell_m), nx, ny, np.cumsum(start), owner[order])
-
-
-@njit(cache=True, inline="always")
-def _slab(p, d, lo, hi, t0, t1):
-    if d == 0.0:
-        if p < lo or p > hi:
-            return 1.0, 0.0
-        return t0, t1
-    ta = (lo - p) / d
-    tb = (hi - p) / d
-    if ta > tb:
-        ta, tb = tb, ta
-    return max(t0, ta), min(t1, tb)
-
-
-@njit(cache=True, inline="always")
-def _clip(pr, k, ax, ay, az, dx, dy, dz, t0, t1):
-    """As the brute-force tracer's clip: parameter interval of A + t d inside prism k."""
-    rx = ax - pr[k, 0]
-    ry = ay - pr[k, 1]
-    ux, uy, vx, vy = pr[k, 2], pr[k, 3], pr[k, 4], pr[k, 5]
-    t0, t1 = _slab(rx * ux + ry * uy, dx * ux + dy * uy, -pr[k, 6], pr[k, 6], t0, t1)
-    if t1 <= t0:
-        return t0, t1
-    t0, t1 = _slab(rx * vx + ry * vy, dx * vx + dy * vy, -pr[k, 7], pr[k, 7], t0, t1)
-    if t1 <= t0:
-        return t0, t1
-    return _slab(az, dz, 0.0, pr[k, 8], t0, t1)
-
-
-@njit(cache=True, inline="always")
-def _aabb_miss(pr, k, ax, ay, bx, by):
-    miss_x = max(ax, bx) < pr[k, 9] or min(ax, bx) > pr[k, 11]
-    return miss_x or max(ay, by) < pr[k, 10] or min(ay, by) > pr[k, 12]
 
 
 @njit(cache=True)
@@ -190,9 +156,9 @@ def _direct(pr, g, ws, q, ax, ay, az, bx, by, bz):
     last = 0.0
     for h in range(m):
         k = ws.hits[h]
-        if _aabb_miss(pr, k, ax, ay, bx, by):
+        if aabb_miss(pr, k, ax, ay, bx, by):
             continue
-        t0, t1 = _clip(pr, k, ax, ay, az, dx, dy, dz, 0.0, 1.0)
+        t0, t1 = clip_prism(pr, k, ax, ay, az, dx, dy, dz, 0.0, 1.0)
         if (t1 - t0) * seg > EPS_CROSS_M:
             last = (t1 - t0) * seg
             i = n
@@ -246,9 +212,9 @@ def _clear(pr, g, ws, q, ax, ay, az, bx, by, bz, t0, t1):
                 if ws.stamp[k] == q:
                     continue
                 ws.stamp[k] = q
-                if _aabb_miss(pr, k, ax, ay, bx, by):
+                if aabb_miss(pr, k, ax, ay, bx, by):
                     continue
-                c0, c1 = _clip(pr, k, ax, ay, az, dx, dy, dz, t0, t1)
+                c0, c1 = clip_prism(pr, k, ax, ay, az, dx, dy, dz, t0, t1)
                 if (c1 - c0) * seg > EPS_CROSS_M:
                     return False
     return True
