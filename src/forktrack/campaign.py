@@ -47,6 +47,7 @@ from .estimation import (
     run_locator,
 )
 from .estimation.robust import DOWNWEIGHT_LEVEL, ROBUST_STRATEGIES
+from .estimation.smoother import smooth
 from .evaluation import UWB_UPDATES, Coverage, Track, score
 from .locator_config import locator_config_for
 from .metrics import RunMetrics, summarize
@@ -177,6 +178,19 @@ def _screening_counts(est, link_class: np.ndarray) -> dict[str, int]:
     return out
 
 
+#: the suffix that scores a configuration's RTS-smoothed track (forktrack.estimation.smoother)
+SMOOTH_SUFFIX = "+smooth"
+
+
+def split_smooth(config: str) -> tuple[str, bool]:
+    """``"uwb+imu+nlos+smooth"`` → (``"uwb+imu+nlos"``, True); any other name → (name, False).
+    ``+smooth`` may only end a name: the filter configuration comes first, the smoother runs over
+    its whole pass afterwards."""
+    if config.endswith(SMOOTH_SUFFIX):
+        return config[: -len(SMOOTH_SUFFIX)], True
+    return config, False
+
+
 def evaluate_config(
     run: SimulatedRun,
     ranges: RangeStream,
@@ -190,7 +204,9 @@ def evaluate_config(
     """Run one locator configuration on a run's streams and score it against truth.
 
     ``+cls`` configurations get the shipped classifier's evidence (:func:`_classifier_inputs`;
-    ``cache``, one dict per run, computes it once for all configurations)."""
+    ``cache``, one dict per run, computes it once for all configurations). ``<config>+smooth``
+    scores the RTS-smoothed track of ``<config>`` at the same instants."""
+    config, smoothed = split_smooth(config)
     sensors, strategy = parse_config(config)
     evidence = None
     cls_counts: dict[str, int] = {}
@@ -199,9 +215,12 @@ def evaluate_config(
     elif strategy is not None and strategy.evidence_required:
         ranges, evidence, cls_counts = _classifier_inputs(run, ranges, bias_correction, cache)
     odom = run.odom if "odom" in sensors else None
-    est = run_locator(run.anchors, ranges, run.imu, run.flow, config, cfg, evidence=evidence, odom=odom)
+    est = run_locator(run.anchors, ranges, run.imu, run.flow, config, cfg, evidence=evidence, odom=odom,
+                      keep_covariance=smoothed)  # fmt: skip
     if not np.any(est.sensor == int(ObsKind.RANGE)):
-        raise ForktrackError(f"configuration {config!r} never initialised (no UWB cycle with >= 3 ranges)")
+        raise ForktrackError(f"configuration {config!r} never initialised (no usable window of 3 anchors)")
+    if smoothed:
+        est = smooth(est)
     track = Track.from_estimate(est, with_yaw=bool(sensors & HEADING_SENSORS))
     scored = score(track, run.truth, rule=SIMULATED_RULE, span_s=stream_span(run.ranges))
     traj = scored.estimate_xy if keep else None
@@ -264,7 +283,7 @@ class ScenarioResult:
         ``nlos_hard_caught_fraction``, ``nlos_hard_rejected_fraction``, ``los_caught_fraction``
         (wrongly caught LOS ranges), ``los_rejected_fraction``, ``nlos_soft_caught_fraction``.
         None for a configuration without a robust strategy."""
-        if parse_config(config)[1] is None:
+        if parse_config(split_smooth(config)[0])[1] is None:
             return None
         tot = {}
         for r in self.runs:
@@ -294,7 +313,7 @@ class CampaignResult:
 
 def _known(config: str) -> bool:
     try:
-        parse_config(config)
+        parse_config(split_smooth(config)[0])
     except ForktrackError:
         return False
     return True
@@ -307,7 +326,7 @@ def validate_configs(configs: Sequence[str]) -> tuple[str, ...]:
     if unknown:
         raise ForktrackError(
             f"unknown configuration(s) {', '.join(unknown)}; known: {', '.join(SENSOR_CONFIGS)}, each "
-            f"optionally followed by +<strategy> ({', '.join(ROBUST_STRATEGIES)})",
+            f"optionally followed by +<strategy> ({', '.join(ROBUST_STRATEGIES)}) and a final +smooth",
             field="--configs",
         )
     if not configs:
