@@ -9,7 +9,8 @@ code):
    quality < ``flow_min_quality`` or a non-positive Δt/height, odometry stamps without a finite
    component);
 2. ranges are grouped into batches — the rows sharing ``seq`` (a UWB cycle; one row for an
-   asynchronous tag), stamped with its last row; every other sensor row is its own event — and
+   asynchronous tag), stamped with its last row; every other sensor row is its own event (flow
+   rows at their mid-interval stamp t − Δt/2, :mod:`.models.flow`) — and
    the events merged in time order with :func:`forktrack.streams.merge_batches` (lower model
    codes first on equal stamps);
 3. initialisation from the first window of batches covering ≥ 3 anchors

@@ -78,6 +78,7 @@ COUNT_KEYS = (
     "flow_low_quality",
     "flow_rows_invalid",
     "flow_before_init",
+    "flow_clamped",
     "updates_uwb",
     "updates_imu",
     "updates_flow",
@@ -328,7 +329,11 @@ class OnlineLocator:
         quality: int,
     ) -> Step:
         """One PX4Flow row at stamp ``t`` [s] (end of its integration interval); u from the PX4
-        fields as :func:`~forktrack.estimation.models.flow_from_px4`."""
+        fields as :func:`~forktrack.estimation.models.flow_from_px4`. It is processed at its
+        mid-interval stamp t − Δt/2 (models/flow.py); a row whose mid-interval stamp the filter has
+        already passed (a live feed: IMU rows after t − Δt/2 came first) is processed at the
+        filter's time instead and counted in ``flow_clamped`` (:func:`run_online` feeds in
+        mid-interval order, as run_locator processes, and never clamps)."""
         if "flow" not in self.sensors:
             return Step.SKIPPED
         self.counts["flow_rows"] += 1
@@ -342,7 +347,11 @@ class OnlineLocator:
         if not (dt > 0 and h > 0 and np.isfinite(y).all()):
             self.counts["flow_rows_invalid"] += 1
             return Step.SKIPPED
-        return self._after_init("flow", t, y, self._flow_var, np.full((3, 1), dt))
+        t_mid = t - 0.5 * dt
+        if self.initialised and t_mid < self.t <= t:
+            self.counts["flow_clamped"] += 1
+            t_mid = self.t
+        return self._after_init("flow", t_mid, y, self._flow_var, np.full((3, 1), dt))
 
     def add_odom(self, t: float, speed_mps: float, yaw_rate_radps: float) -> Step:
         """One odometry row at stamp ``t`` [s]: forward speed [m/s] and yaw rate [rad/s], either NaN."""
@@ -426,6 +435,8 @@ def run_online(
     for name, code in (("imu", ObsKind.IMU), ("flow", ObsKind.FLOW), ("odom", ObsKind.ODOM)):
         if name in sensors:
             times[int(code)] = streams[name].t_s
+    if "flow" in sensors:  # flow rows are processed at mid-interval (OnlineLocator.add_flow)
+        times[int(ObsKind.FLOW)] = flow.t_s - 0.5 * flow.integration_time_s
     codes, idx = merge_batches(times)
     rows: list[tuple] = []
     for c, b in zip(codes.tolist(), idx.tolist(), strict=True):
@@ -457,7 +468,7 @@ def _feed(loc: OnlineLocator, c: int, b: int, t: float, ranges, bounds, imu, flo
         return loc.add_imu(t, imu.ax_mps2[b], imu.ay_mps2[b], imu.yaw_rad[b], imu.wz_radps[b])
     if c == ObsKind.FLOW:
         return loc.add_flow(
-            t,
+            float(flow.t_s[b]),
             flow.integrated_x_rad[b],
             flow.integrated_y_rad[b],
             flow.integrated_zgyro_rad[b],

@@ -58,7 +58,8 @@ def prepare_imu(imu, cfg, counts) -> Rows:
 
 
 def prepare_flow(flow, cfg, counts) -> Rows:
-    """Flow rows y = (u_x, u_y, ω), aux Δt, with quality ≥ threshold and valid Δt, height."""
+    """Flow rows y = (u_x, u_y, ω), aux Δt, with quality ≥ threshold and valid Δt, height, stamped
+    at mid-interval t − Δt/2 (the mean they report is the state's value there, models/flow.py)."""
     check_sorted(flow.t_s, "flow")
     y = flow_from_px4(
         flow.integrated_x_rad,
@@ -72,11 +73,13 @@ def prepare_flow(flow, cfg, counts) -> Rows:
     counts["flow_rows"] = len(flow)
     counts["flow_low_quality"] = int(np.count_nonzero(~quality_ok))
     counts["flow_rows_invalid"] = int(np.count_nonzero(quality_ok & ~valid))
-    ok = quality_ok & valid
+    ok = np.flatnonzero(quality_ok & valid)
+    # processed at the mid-interval stamp (models/flow.py), events sorted by that stamp
+    t_mid = flow.t_s[ok] - 0.5 * flow.integration_time_s[ok]
+    order = np.argsort(t_mid, kind="stable")
+    ok, t_mid = ok[order], t_mid[order]
     var = np.array([cfg.flow_velocity_sigma_mps] * 2 + [cfg.flow_yaw_rate_sigma_radps]) ** 2
-    return Rows.fixed(
-        flow.t_s[ok], y[ok], var, aux=flow.integration_time_s[ok], source=np.flatnonzero(ok).repeat(3)
-    )
+    return Rows.fixed(t_mid, y[ok], var, aux=flow.integration_time_s[ok], source=ok.repeat(3))
 
 
 def prepare_odom(odom, cfg, counts) -> Rows:

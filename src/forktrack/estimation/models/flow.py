@@ -1,4 +1,11 @@
-"""Optical-flow model (paper eq. 5): ``h = (R(θ) v + (I − R(ωΔt)) d / Δt, ω)``.
+"""Optical-flow model (paper eq. 5): ``h = (R(θ) v + (I − R(ωΔt)) d / Δt, ω)``, at mid-interval.
+
+The PX4Flow reports the mean over its integration interval (t − Δt, t]; eq. 5 evaluated at the
+report stamp t lags that mean by half an interval (a·Δt/2 in velocity, α·Δt/2 in yaw rate: above
+the flow σ at forklift accelerations). Flow rows are therefore *processed at their mid-interval
+stamp* t − Δt/2 (:func:`~forktrack.estimation.models.builtin.prepare_flow`), where the state's
+v, θ and ω equal the interval means to first order in Δt — including ω, which a model at t could
+not correct (the state has no yaw acceleration).
 
 The mean body-frame velocity u [m/s] of the flow camera at lever arm d = (consts[0], consts[1])
 (body frame [m]) over its integration interval Δt = aux[0, 0] [s], and the yaw rate ω [rad/s]. To
