@@ -92,8 +92,8 @@ def _update(x, P, y, var, *, gate=False, loo=False, mode=0, cls=False, p_soft=No
         nu,
         status,
         weight,
-        make_scratch(m, 3),
-        make_work(m),
+        make_scratch(m, 3, 8),
+        make_work(m, 8),
     )
     return xo, Po, status, weight, res
 
@@ -216,7 +216,7 @@ def test_irls_mode_zero_equals_the_plain_iekf():
         nu,
         w,
         r,
-        make_work(6),
+        make_work(6, 8),
     )
     ref = iekf_update(x, P, y, var, 0, anchors_xyz=ANCHORS_XYZ, tag_z_m=TAG_Z)
     np.testing.assert_array_equal(xo, ref.x)

@@ -159,6 +159,9 @@ def locate_cmd(
     smooth: Annotated[
         bool, typer.Option("--smooth", help="Also write the RTS-smoothed track (estimate_smoothed.csv).")
     ] = False,
+    estimate_range_bias: Annotated[
+        bool, typer.Option("--estimate-range-bias", help="Estimate one common range offset b online.")
+    ] = False,
 ) -> None:
     """Run the IEKF locator on a simulated run, a ROS bag / MCAP, or CSV logs; write estimate.csv."""
     from .commands.locate import Geometry, LogPaths, is_bag, load_inputs, locate
@@ -198,6 +201,7 @@ def locate_cmd(
         init_window_s=init_window,
         locator_section=section,
         smooth=smooth,
+        estimate_range_bias=estimate_range_bias,
     )
     summary = inputs.report.summary()
     if summary != "nothing read":

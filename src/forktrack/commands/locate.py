@@ -130,11 +130,17 @@ def _check_config(config: str, inputs: RunInputs) -> None:
 
 
 def estimate_csv_text(est: Estimate) -> str:
-    lines = ["t_s,x_m,y_m,yaw_rad,cov_xx_m2,cov_xy_m2,cov_yy_m2,sensor"]
+    bias = est.range_bias_m is not None
+    lines = [
+        "t_s,x_m,y_m,yaw_rad,cov_xx_m2,cov_xy_m2,cov_yy_m2,sensor"
+        + (",range_bias_m,range_bias_sigma_m" if bias else "")
+    ]
     for i in range(len(est)):
+        extra = f",{est.range_bias_m[i]:.6f},{est.range_bias_sigma_m[i]:.6e}" if bias else ""
         lines.append(
             f"{est.t_s[i]:.6f},{est.x_m[i]:.6f},{est.y_m[i]:.6f},{est.yaw_rad[i]:.6f},"
             f"{est.cov_xx[i]:.6e},{est.cov_xy[i]:.6e},{est.cov_yy[i]:.6e},{SENSOR_LABELS[int(est.sensor[i])]}"
+            + extra
         )
     return "\n".join(lines) + "\n"
 
@@ -180,10 +186,13 @@ def locate(
     init_window_s: float | None = None,
     locator_section=None,
     smooth: bool = False,
+    estimate_range_bias: bool = False,
 ) -> dict:
     """Run the locator on ``inputs`` and write estimate.csv and locate.json to ``out`` (and, with
     ``bag_out``, the inputs plus ``/gtec/kfpos`` estimates to a bag). ``locator_section`` is a
-    validated ``--locator-config`` (:func:`forktrack.locator_config.load_locator_file`)."""
+    validated ``--locator-config`` (:func:`forktrack.locator_config.load_locator_file`).
+    ``estimate_range_bias`` adds the common range offset state; its last value and σ go to
+    locate.json (``range_bias``) and the per-row values to estimate.csv."""
     if bag_out is not None:
         from ..io.rosbag_write import bag_version
 
@@ -195,6 +204,7 @@ def locate(
     est = run_locator(
         inputs.anchors, ranges, inputs.imu, inputs.flow, config, cfg, init_window_s=init_window_s,
         odom=getattr(inputs, "odom", None), keep_covariance=smooth,
+        estimate_range_bias=estimate_range_bias,
     )  # fmt: skip
     if len(est) == 0:
         raise DataError(
@@ -216,6 +226,11 @@ def locate(
         "notes": inputs.report.notes,
         "metrics": evaluation.metrics_dict() if evaluation is not None else None,
     }
+    if est.range_bias_m is not None:
+        result["range_bias"] = {
+            "b_m": float(est.range_bias_m[-1]),
+            "sigma_m": float(est.range_bias_sigma_m[-1]),
+        }
     smoothed = None
     if smooth:
         from ..estimation.smoother import smooth as rts_smooth

@@ -69,6 +69,7 @@ _POSITIVE = (
     "init_velocity_sigma_mps",
     "init_accel_sigma_mps2",
     "init_yaw_rate_sigma_radps",
+    "range_bias_sigma_m",
 )
 
 
@@ -98,6 +99,10 @@ class LocatorConfig:
     max_iter: int = 50  #: IEKF iteration limit (paper §5)
     tol: float = 1e-4  #: IEKF stop: relative decrease of Γ (paper §5 "minimum cost goal")
     unknown_anchor: str = "error"  #: "error" (DataError) or "skip" (drop and count)
+    #: prior σ of the common range offset b [m] (run_locator(..., estimate_range_bias=True))
+    range_bias_sigma_m: float = 0.3
+    #: random-walk spectral density of b [m²/s] (0: a constant offset)
+    range_bias_rw_density: float = 1e-4
     #: parameters of the robust strategies (docs/nlos.md)
     robust: RobustConfig = field(default_factory=RobustConfig)
 
@@ -108,5 +113,8 @@ class LocatorConfig:
         for name in _POSITIVE:
             if not getattr(self, name) > 0:
                 raise ForktrackError(f"must be > 0, got {getattr(self, name)}", field=name)
+        if not self.range_bias_rw_density >= 0:
+            reason = f"must be >= 0, got {self.range_bias_rw_density}"
+            raise ForktrackError(reason, field="range_bias_rw_density")
         if self.max_iter < 1:
             raise ForktrackError(f"must be >= 1, got {self.max_iter}", field="max_iter")

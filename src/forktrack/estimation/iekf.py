@@ -44,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from forktrack.estimation.motion import N_STATE, wrap_angle
+from forktrack.estimation.motion import wrap_angle
 
 #: largest number of step halvings per iteration (µ ≥ 2⁻¹²).
 MAX_HALVINGS = 12
@@ -73,9 +73,9 @@ class UpdateResult:
 
 
 @njit(cache=True, error_model="numpy")
-def make_work(max_m):
-    """Preallocated :class:`Work` arrays for :func:`iekf_kernel` (rows up to ``max_m``)."""
-    n = N_STATE
+def make_work(max_m, n):
+    """Preallocated :class:`Work` arrays for :func:`iekf_kernel` (rows up to ``max_m``, state
+    length ``n``)."""
     return Work(
         np.zeros(max_m),
         np.zeros((max_m, n)),
@@ -97,10 +97,25 @@ def make_work(max_m):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def resolve_model(table, code, consts):
+def state_columns(cols, nc, n):
+    """How many of a model's (ascending) compact columns ``cols[:nc]`` exist in a state of length
+    ``n``: a column past the state (the range-bias state of a run without it) is not used."""
+    k = 0
+    while k < nc and cols[k] < n:
+        k += 1
+    return k
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def resolve_model(table, code, consts, n):
     """The :class:`Model` record of registry code ``code`` with the sensor's constants."""
     return Model(
-        table.fns[code], table.cols[code], table.ncols[code], table.angles[code], table.nangles[code], consts
+        table.fns[code],
+        table.cols[code],
+        state_columns(table.cols[code], table.ncols[code], n),
+        table.angles[code],
+        table.nangles[code],
+        consts,
     )
 
 
@@ -112,10 +127,15 @@ def model_functions(table):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def resolve_with(fns, table, code, consts):
+def resolve_with(fns, table, code, consts, n):
     """:func:`resolve_model` with the functions of :func:`model_functions`."""
     return Model(
-        fns[code], table.cols[code], table.ncols[code], table.angles[code], table.nangles[code], consts
+        fns[code],
+        table.cols[code],
+        state_columns(table.cols[code], table.ncols[code], n),
+        table.angles[code],
+        table.nangles[code],
+        consts,
     )
 
 
@@ -166,12 +186,12 @@ def chol_solve(L, m, b, out):
 def innovation_cov(H, cols, nc, P, r_var, m, HP, S):
     """HP = H P (m×8) and S = HP Hᵀ + R (m×m), H compact on the columns ``cols[:nc]``."""
     for j in range(m):
-        for k in range(N_STATE):
+        for k in range(P.shape[0]):
             HP[j, k] = 0.0
         for c in range(nc):
             hjc = H[j, c]
             q = cols[c]
-            for k in range(N_STATE):
+            for k in range(P.shape[0]):
                 HP[j, k] += hjc * P[q, k]
     for j in range(m):
         for i in range(j + 1):
@@ -190,7 +210,7 @@ def map_cost(mdl, y, h, r_var, m, g, xn, xp):
     for j in range(m):
         e = residual(mdl, j, y[j] - h[j])
         c += e * e / r_var[j]
-    for k in range(N_STATE):
+    for k in range(xp.shape[0]):
         c += g[k] * (xn[k] - xp[k])
     return c
 
@@ -198,7 +218,7 @@ def map_cost(mdl, y, h, r_var, m, g, xn, xp):
 @njit(cache=True, error_model="numpy", inline="always")
 def joseph_update(P, H, cols, nc, HP, L, r_var, m, K, A, B, P_out):
     """P_out = (I − KH)P(I − KH)ᵀ + K R Kᵀ with K = (S⁻¹ HP)ᵀ from the factor L of S."""
-    n = N_STATE
+    n = P.shape[0]
     for k in range(n):
         for j in range(m):
             K[k, j] = HP[j, k]
@@ -234,7 +254,7 @@ def linearise(mdl, y, h, H, P, r_var, m, g, HP, S, L, w):
         return False
     for j in range(m):
         s = residual(mdl, j, y[j] - h[j])
-        for k in range(N_STATE):
+        for k in range(P.shape[0]):
             s += HP[j, k] * g[k]
         w[j] = s
     chol_solve(L, m, w, w)
@@ -244,7 +264,7 @@ def linearise(mdl, y, h, H, P, r_var, m, g, HP, S, L, w):
 @njit(cache=True, error_model="numpy", inline="always")
 def start_iterate(mdl, xp, y, r_var, m, h, g, xc, nu_out):
     """Iterate 0 = the prior (g = 0); ν = y − h(x⁻) into nu_out; returns Γ(x⁻)."""
-    for k in range(N_STATE):
+    for k in range(xp.shape[0]):
         g[k] = 0.0
         xc[k] = xp[k]
     gam = 0.0
@@ -261,11 +281,11 @@ def line_search(mdl, y, aux, xp, P, r_var, m, g, htw, gam, tol, gn, xn, hn, Hn):
     mu = 1.0
     gam_n = gam
     for _ in range(MAX_HALVINGS + 1):
-        for k in range(N_STATE):
+        for k in range(xp.shape[0]):
             gn[k] = (1.0 - mu) * g[k] + mu * htw[k]
-        for k in range(N_STATE):
+        for k in range(xp.shape[0]):
             s = xp[k]
-            for q in range(N_STATE):
+            for q in range(xp.shape[0]):
                 s += P[k, q] * gn[q]
             xn[k] = s
         mdl.fn(xn, m, aux, mdl.consts, hn, Hn)
@@ -279,7 +299,7 @@ def line_search(mdl, y, aux, xp, P, r_var, m, g, htw, gam, tol, gn, xn, hn, Hn):
 @njit(cache=True, error_model="numpy", inline="always")
 def ht_w(H, cols, nc, w, m, out):
     """out = Hᵀ w (8,) for the compact H."""
-    for k in range(N_STATE):
+    for k in range(out.shape[0]):
         out[k] = 0.0
     for c in range(nc):
         s = 0.0
@@ -381,11 +401,11 @@ def iekf_update(
     r_var = _diag_variances(R, m)
     if max_iter < 1:
         raise ValueError(f"max_iter must be >= 1, got {max_iter}")
-    x_out = np.zeros(N_STATE)
-    P_out = np.zeros((N_STATE, N_STATE))
-    nu = np.zeros(m)
     xp = np.ascontiguousarray(x_prior, dtype=float)
     Pp = np.ascontiguousarray(P_prior, dtype=float)
+    x_out = np.zeros(xp.shape[0])
+    P_out = np.zeros(Pp.shape)
+    nu = np.zeros(m)
     it, conv, nis = update_coded(
         registry.model_table(),
         int(code),
@@ -397,7 +417,7 @@ def iekf_update(
         x_out,
         P_out,
         nu,
-        make_work(m),
+        make_work(m, xp.shape[0]),
     )
     return UpdateResult(x_out, P_out, int(it), bool(conv), nu, float(nis))
 
@@ -405,7 +425,9 @@ def iekf_update(
 @njit(cache=True, error_model="numpy")
 def update_coded(table, code, consts, xp, P, meas, settings, x_out, P_out, nu_out, work):
     """:func:`iekf_kernel` with the model of registry code ``code`` (:func:`resolve_model`)."""
-    return iekf_kernel(resolve_model(table, code, consts), xp, P, meas, settings, x_out, P_out, nu_out, work)
+    return iekf_kernel(
+        resolve_model(table, code, consts, xp.shape[0]), xp, P, meas, settings, x_out, P_out, nu_out, work
+    )
 
 
 def _diag_variances(R: np.ndarray, m: int) -> np.ndarray:

@@ -39,7 +39,7 @@ from forktrack.estimation.config import SENSOR_CONFIGS, LocatorConfig, config_na
 from forktrack.estimation.iekf import IekfSettings
 from forktrack.estimation.initialise import InitInfo, InitWindow, initial_state, window_from_rate
 from forktrack.estimation.models import ObsKind, Rows, check_sorted, registry
-from forktrack.estimation.motion import N_STATE
+from forktrack.estimation.motion import N_STATE, RANGE_BIAS
 from forktrack.estimation.robust import DOWNWEIGHT_LEVEL, LinkEvidence, RangeStatus, robust_params
 from forktrack.estimation.step import Events, FilterSettings, FilterState, MeasTable, Track, run_events
 from forktrack.streams import (
@@ -91,8 +91,13 @@ class Estimate:
     #: full posterior covariances (n, 8, 8) (run_locator(..., keep_covariance=True); the smoother)
     P: np.ndarray | None = None
     #: (q_lin [m²/s⁵], q_ang [rad²/s³]) of the prediction between rows: with ``P`` the priors
-    #: P⁻ = F P Fᵀ + Q(dt) can be recomputed (forktrack.estimation.smoother)
-    process_noise: tuple[float, float] | None = None
+    #: P⁻ = F P Fᵀ + Q(dt) can be recomputed (forktrack.estimation.smoother); a third element
+    #: q_bias [m²/s] with the range offset
+    process_noise: tuple[float, ...] | None = None
+    #: per output row: common range offset b [m] and its σ [m] (run_locator(...,
+    #: estimate_range_bias=True); None otherwise)
+    range_bias_m: np.ndarray | None = None
+    range_bias_sigma_m: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
@@ -119,6 +124,7 @@ def run_locator(
     odom: OdomStream | None = None,
     streams: dict | None = None,
     keep_covariance: bool = False,
+    estimate_range_bias: bool = False,
 ) -> Estimate:
     """Run the IEKF locator with the sensors (and robust strategy) of ``config_name``.
 
@@ -131,7 +137,10 @@ def run_locator(
     rate (:mod:`forktrack.estimation.initialise`). ``odom`` is the wheel-odometry stream of the
     ``odom`` configurations; ``streams`` gives the streams of sensors registered from outside
     (by their ``Sensor.stream`` name). ``keep_covariance`` stores every posterior P (the
-    smoother needs them).
+    smoother needs them). ``estimate_range_bias`` adds the common range offset b [m] as a 9th
+    state (every range observes ‖p − a‖ + b; prior N(0, ``cfg.range_bias_sigma_m``²), random walk
+    of density ``cfg.range_bias_rw_density``), reported per row in ``Estimate.range_bias_m`` and
+    its σ; off, the filter has the paper's 8 states and is unchanged bit for bit.
     """
     cfg = cfg or LocatorConfig()
     sensors, strategy = parse_config(config_name)
@@ -159,17 +168,19 @@ def run_locator(
     if init is None:
         return _empty_estimate(counts, len(ranges), sensors)
     b0, x0, P0, t0, fix = init
+    if estimate_range_bias:
+        x0, P0 = with_range_bias(x0, P0, cfg.range_bias_sigma_m)
     tab, ev, n_range = _tables(uwb, b0, t0, rows, counts, evidence, kept, strategy)
     n_out = ev.code.shape[0] + 1
-    track = _alloc_track(n_out, keep_covariance)
-    track.state[0], track.cov[0], track.t[0] = x0, P0[:2, :2].reshape(4)[[0, 1, 3]], t0
+    track = _alloc_track(n_out, keep_covariance, x0.shape[0])
+    track.state[0], track.cov[0, :3], track.t[0] = x0, P0[:2, :2].reshape(4)[[0, 1, 3]], t0
+    if estimate_range_bias:
+        track.cov[0, 3] = P0[RANGE_BIAS, RANGE_BIAS]
     track.code[0], track.it[0], track.conv[0], track.nis[0] = ObsKind.RANGE, 0, True, np.nan
     if keep_covariance:
         track.P_full[0] = P0
     consts = consts_table(cfg, ["uwb", *rows])
-    fs = FilterSettings(
-        cfg.jerk_sigma**2, float(cfg.yaw_accel_density), IekfSettings(int(cfg.max_iter), float(cfg.tol))
-    )
+    fs = filter_settings(cfg)
     st = FilterState(x0.copy(), P0.copy(), np.array([t0]), np.zeros(1, np.int64))
     use_cls = strategy is not None and strategy.classifier and evidence is not None
     rp = robust_params(strategy, cfg.robust, use_cls)
@@ -185,6 +196,27 @@ def run_locator(
     est = _make_estimate(track, counts, sensors, keep_covariance, fs)
     est = dataclasses.replace(est, init=fix.info)
     return _with_diagnostics(est, len(ranges), kept, status, weight, track.rej, track.down, strategy)
+
+
+def with_range_bias(x0: np.ndarray, P0: np.ndarray, sigma_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The 8-state prior extended by the range offset b ~ N(0, σ²), uncorrelated."""
+    n = x0.shape[0]
+    x = np.zeros(n + 1)
+    x[:n] = x0
+    P = np.zeros((n + 1, n + 1))
+    P[:n, :n] = P0
+    P[n, n] = float(sigma_m) ** 2
+    return x, P
+
+
+def filter_settings(cfg: LocatorConfig) -> FilterSettings:
+    """Process noise and IEKF stop rule of ``cfg`` (batch and online locators)."""
+    return FilterSettings(
+        cfg.jerk_sigma**2,
+        float(cfg.yaw_accel_density),
+        float(cfg.range_bias_rw_density),
+        IekfSettings(int(cfg.max_iter), float(cfg.tol)),
+    )
 
 
 def _with_diagnostics(est: Estimate, n_rows, kept, status, weight, rej, down, strategy) -> Estimate:
@@ -350,10 +382,10 @@ def _initialise(anchors_xyz, uwb, yaw, cfg: LocatorConfig, counts, init_window_s
     return None
 
 
-def _alloc_track(n: int, keep_covariance: bool) -> Track:
+def _alloc_track(n: int, keep_covariance: bool, n_state: int = N_STATE) -> Track:
     return Track(
-        np.zeros((n, N_STATE)),
-        np.zeros((n, 3)),
+        np.zeros((n, n_state)),
+        np.zeros((n, 3 if n_state <= RANGE_BIAS else 4)),
         np.zeros(n),
         np.zeros(n, np.int64),
         np.zeros(n, np.int64),
@@ -361,7 +393,7 @@ def _alloc_track(n: int, keep_covariance: bool) -> Track:
         np.zeros(n),
         np.zeros(n, np.int64),
         np.zeros(n, np.int64),
-        np.zeros((n if keep_covariance else 0, N_STATE, N_STATE)),
+        np.zeros((n if keep_covariance else 0, n_state, n_state)),
     )
 
 
@@ -400,8 +432,20 @@ def _make_estimate(track: Track, counts: dict[str, int], sensors, keep_covarianc
         s,
         counts,
         P=track.P_full if keep_covariance else None,
-        process_noise=(fs.q_lin, fs.q_ang) if fs is not None else None,
+        process_noise=None if fs is None else _process_noise(fs, s.shape[1]),
+        **_bias_columns(s, cov, fs),
     )
+
+
+def _bias_columns(state: np.ndarray, cov: np.ndarray, fs) -> dict:
+    """Estimate fields of the range offset (empty for an 8-state run)."""
+    if state.shape[1] <= RANGE_BIAS:
+        return {}
+    return {"range_bias_m": state[:, RANGE_BIAS].copy(), "range_bias_sigma_m": np.sqrt(cov[:, 3])}
+
+
+def _process_noise(fs, n_state: int) -> tuple[float, ...]:
+    return (fs.q_lin, fs.q_ang) if n_state <= RANGE_BIAS else (fs.q_lin, fs.q_ang, fs.q_bias)
 
 
 def _empty_estimate(counts: dict[str, int], n_rows: int, sensors) -> Estimate:

@@ -41,6 +41,11 @@ import numpy as np
 from numba import njit
 
 N_STATE = 8
+#: index of the common range offset b [m], the optional 9th state (run_locator(...,
+#: estimate_range_bias=True)); a run without it has 8 states and never touches index 8
+RANGE_BIAS = 8
+#: largest state length (the paper's 8 + the range offset)
+MAX_STATE = 9
 
 
 @njit(cache=True, error_model="numpy")
@@ -115,28 +120,33 @@ def _add_process_noise(P: np.ndarray, dt: float, q_lin: float, q_ang: float) -> 
 
 
 @njit(cache=True, error_model="numpy")
-def predict_inplace(x: np.ndarray, P: np.ndarray, dt: float, q_lin: float, q_ang: float) -> None:
-    """x ← F x (θ wrapped), P ← F P Fᵀ + Q, in place, for ``dt`` ≥ 0 seconds."""
+def predict_inplace(
+    x: np.ndarray, P: np.ndarray, dt: float, q_lin: float, q_ang: float, q_bias: float
+) -> None:
+    """x ← F x (θ wrapped), P ← F P Fᵀ + Q, in place, for ``dt`` ≥ 0 seconds. With the range-offset
+    state (length 9) b is a random walk: F_bb = 1, Q_bb = q_bias·dt [m²/s · s]."""
     h = 0.5 * dt * dt
     for p in range(2):
         x[p] += dt * x[p + 2] + h * x[p + 4]
         x[p + 2] += dt * x[p + 4]
     x[6] = wrap_angle(x[6] + dt * x[7])
     # rows: P ← F P
-    for j in range(N_STATE):
+    for j in range(P.shape[0]):
         for p in range(2):
             P[p, j] += dt * P[p + 2, j] + h * P[p + 4, j]
             P[p + 2, j] += dt * P[p + 4, j]
         P[6, j] += dt * P[7, j]
     # columns: P ← P Fᵀ
-    for i in range(N_STATE):
+    for i in range(P.shape[0]):
         for p in range(2):
             P[i, p] += dt * P[i, p + 2] + h * P[i, p + 4]
             P[i, p + 2] += dt * P[i, p + 4]
         P[i, 6] += dt * P[i, 7]
     _add_process_noise(P, dt, q_lin, q_ang)
-    for i in range(N_STATE):
-        for j in range(i + 1, N_STATE):
+    if P.shape[0] > RANGE_BIAS:
+        P[RANGE_BIAS, RANGE_BIAS] += q_bias * dt
+    for i in range(P.shape[0]):
+        for j in range(i + 1, P.shape[0]):
             s = 0.5 * (P[i, j] + P[j, i])
             P[i, j] = s
             P[j, i] = s
@@ -150,5 +160,5 @@ def predict(
         raise ValueError(f"dt must be >= 0, got {dt}")
     xn = np.array(x, dtype=float)
     Pn = np.array(P, dtype=float)
-    predict_inplace(xn, Pn, float(dt), jerk_sigma * jerk_sigma, float(yaw_accel_density))
+    predict_inplace(xn, Pn, float(dt), jerk_sigma * jerk_sigma, float(yaw_accel_density), 0.0)
     return xn, Pn

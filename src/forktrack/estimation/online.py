@@ -39,15 +39,19 @@ import numpy as np
 
 from forktrack.errors import DataError
 from forktrack.estimation.config import LocatorConfig, parse_config
-from forktrack.estimation.iekf import IekfSettings
 from forktrack.estimation.initialise import InitWindow, initial_state
-from forktrack.estimation.locator import Estimate, consts_table, sensor_streams
+from forktrack.estimation.locator import (
+    Estimate,
+    consts_table,
+    filter_settings,
+    sensor_streams,
+    with_range_bias,
+)
 from forktrack.estimation.models import ObsKind, flow_from_px4, registry
 from forktrack.estimation.models.odom import odom_rows
-from forktrack.estimation.motion import N_STATE, StateIndex
+from forktrack.estimation.motion import N_STATE, RANGE_BIAS, StateIndex
 from forktrack.estimation.robust import RangeStatus, robust_params
 from forktrack.estimation.step import (
-    FilterSettings,
     FilterState,
     MeasTable,
     make_step_buffers,
@@ -103,7 +107,8 @@ class OnlineLocator:
     frame, at time ``t`` [s] (the last batch's stamp). ``profile`` (a ChannelProfile) turns on the
     paper's range-bias correction (:func:`forktrack.campaign.correct_range_bias`). Any
     configuration of :func:`~forktrack.estimation.config.parse_config` works, robust ones included
-    (``last_status`` / ``last_weight``: the robust diagnostics of the last UWB cycle)."""
+    (``last_status`` / ``last_weight``: the robust diagnostics of the last UWB cycle).
+    ``estimate_range_bias`` adds the common range offset b as a 9th state (x[8], as run_locator)."""
 
     def __init__(
         self,
@@ -113,6 +118,7 @@ class OnlineLocator:
         *,
         profile=None,
         init_window_s: float | None = None,
+        estimate_range_bias: bool = False,
     ) -> None:
         self.cfg = c = cfg or LocatorConfig()
         self.sensors, self.strategy = parse_config(config_name)
@@ -120,17 +126,14 @@ class OnlineLocator:
         self.profile = profile
         self.init_window_s = init_window_s
         self.init_info = None  #: InitInfo of the initial fix
-        self._fs = FilterSettings(
-            c.jerk_sigma**2, float(c.yaw_accel_density), IekfSettings(int(c.max_iter), float(c.tol))
-        )
+        self._fs = filter_settings(c)
+        n = N_STATE + 1 if estimate_range_bias else N_STATE
         self._consts = consts_table(c, [s for s in registry.sensor_names() if s in self.sensors])
         self._imu_var = (
             np.array([c.imu_accel_sigma_mps2] * 2 + [c.imu_yaw_sigma_rad, c.imu_gyro_sigma_radps]) ** 2
         )
         self._flow_var = np.array([c.flow_velocity_sigma_mps] * 2 + [c.flow_yaw_rate_sigma_radps]) ** 2
-        self._st = FilterState(
-            np.zeros(N_STATE), np.zeros((N_STATE, N_STATE)), np.array([-np.inf]), np.zeros(1, np.int64)
-        )
+        self._st = FilterState(np.zeros(n), np.zeros((n, n)), np.array([-np.inf]), np.zeros(1, np.int64))
         self.initialised = False
         self.last = (0, False, np.nan)  #: (iterations, converged, nis) of the last update
         self.last_status = np.zeros(0, np.int64)
@@ -177,7 +180,7 @@ class OnlineLocator:
     def _ensure_buffers(self, m: int) -> None:
         if getattr(self, "_max_m", 0) < m:
             self._max_m = m
-            self._buf = make_step_buffers(m, 3)
+            self._buf = make_step_buffers(m, 3, self._st.x.shape[0])
 
     def _anchor_rows(self, anchor_id: np.ndarray) -> np.ndarray:
         """Anchor-table row of each id (−1 where unknown)."""
@@ -286,6 +289,8 @@ class OnlineLocator:
             return Step.SKIPPED
         self.counts["uwb_cycles_before_init"] -= 1
         x0, P0 = initial_state(fix, self.cfg, self._prior_imu_yaw)
+        if self._st.x.shape[0] > N_STATE:
+            x0, P0 = with_range_bias(x0, P0, self.cfg.range_bias_sigma_m)
         self._st.x[:], self._st.P[:, :] = x0, P0
         self._st.t[0] = self._t0 = float(t)
         self._st.bad_streak[0] = 0
@@ -421,6 +426,7 @@ def run_online(
     init_window_s: float | None = None,
     odom: OdomStream | None = None,
     evidence=None,
+    estimate_range_bias: bool = False,
 ) -> Estimate:
     """Feed whole streams batch by batch through an :class:`OnlineLocator`, in run_locator's order;
     returns one row per INIT/UPDATE (a REVISED step rewrites the initial row)."""
@@ -429,7 +435,10 @@ def run_online(
     for s in sensors - {"uwb"}:
         if streams.get(registry.sensor(s).stream) is None:
             raise DataError(f"configuration {config_name!r} needs a {s} stream", field=s)
-    loc = OnlineLocator(anchors, config_name, cfg, profile=profile, init_window_s=init_window_s)
+    loc = OnlineLocator(
+        anchors, config_name, cfg, profile=profile, init_window_s=init_window_s,
+        estimate_range_bias=estimate_range_bias,
+    )  # fmt: skip
     bounds = batch_bounds(ranges.t_s, ranges.seq)
     times = {int(ObsKind.RANGE): ranges.t_s[bounds[1:] - 1] if len(ranges) else np.zeros(0)}
     for name, code in (("imu", ObsKind.IMU), ("flow", ObsKind.FLOW), ("odom", ObsKind.ODOM)):
@@ -444,7 +453,18 @@ def run_online(
         if step in (Step.INIT, Step.UPDATE, Step.REVISED):
             kind = c if step == Step.UPDATE else 0
             it, conv, nis = loc.last if step == Step.UPDATE else (0, True, np.nan)
-            row = (loc.t, loc.x.copy(), loc.P[0, 0], loc.P[0, 1], loc.P[1, 1], kind, it, conv, nis)
+            row = (
+                loc.t,
+                loc.x.copy(),
+                loc.P[0, 0],
+                loc.P[0, 1],
+                loc.P[1, 1],
+                kind,
+                it,
+                conv,
+                nis,
+                loc.P[-1, -1],
+            )
             if step == Step.REVISED:
                 rows[-1] = row
             else:
@@ -481,7 +501,7 @@ def _feed(loc: OnlineLocator, c: int, b: int, t: float, ranges, bounds, imu, flo
 
 def _estimate(rows: list[tuple], counts: dict[str, int]) -> Estimate:
     n = len(rows)
-    state = np.array([r[1] for r in rows]).reshape(n, N_STATE)
+    state = np.array([r[1] for r in rows]).reshape(n, -1) if n else np.zeros((0, N_STATE))
     kinds = (
         (0, float),
         (2, float),
@@ -507,4 +527,8 @@ def _estimate(rows: list[tuple], counts: dict[str, int]) -> Estimate:
         nis,
         state,
         dict(counts),
+        range_bias_m=state[:, RANGE_BIAS].copy() if state.shape[1] > RANGE_BIAS else None,
+        range_bias_sigma_m=(
+            np.sqrt(np.array([r[9] for r in rows], float)) if state.shape[1] > RANGE_BIAS else None
+        ),
     )

@@ -60,7 +60,7 @@ from forktrack.estimation.iekf import (
     start_iterate,
 )
 from forktrack.estimation.models.builtin import ObsKind
-from forktrack.estimation.motion import N_STATE, wrap_angle
+from forktrack.estimation.motion import wrap_angle
 
 #: a range whose effective weight is below this counts as down-weighted (IRLS, inflation).
 DOWNWEIGHT_LEVEL = 0.5
@@ -289,7 +289,7 @@ def robust_cost(mode, kc, y, h, var, m, g, xn, xp):
     c = 0.0
     for j in range(m):
         c += irls_rho2(mode, (y[j] - h[j]) / math.sqrt(var[j]), kc)
-    for k in range(N_STATE):
+    for k in range(xp.shape[0]):
         c += g[k] * (xn[k] - xp[k])
     return c
 
@@ -436,8 +436,8 @@ def robust_range_update(
         if status[j] != ST_USED:
             continue
         s = v_nom[j]
-        for a in range(2):
-            for b in range(2):
+        for a in range(mdl.nc):  # position (and the range offset, when estimated)
+            for b in range(mdl.nc):
                 s += H[j, a] * P[mdl.cols[a], mdl.cols[b]] * H[j, b]
         v = rng[j] - h[j]
         if v * v / s > rp.gate_thr:
@@ -467,8 +467,8 @@ def robust_range_update(
         Pi[:, :] = P
         if alpha > 1.0:  # P⁻ ← D P⁻ D, D = diag(√α, √α, 1, …): position σ × √α, correlations kept
             d = math.sqrt(alpha)
-            for a in range(N_STATE):
-                for b in range(N_STATE):
+            for a in range(P.shape[0]):
+                for b in range(P.shape[0]):
                     Pi[a, b] = P[a, b] * (d if a < 2 else 1.0) * (d if b < 2 else 1.0)
         Pu = Pi
         mode = IRLS_NONE
@@ -509,7 +509,7 @@ def robust_range_update(
 
 
 @njit(cache=True)
-def make_scratch(max_m, aux_width):
+def make_scratch(max_m, aux_width, n):
     """:class:`RobustScratch` arrays of :func:`robust_range_update`."""
     return RobustScratch(
         np.zeros(max_m, np.int64),
@@ -520,9 +520,9 @@ def make_scratch(max_m, aux_width):
         np.zeros(max_m),
         np.zeros(max_m),
         np.zeros(max_m),
-        np.zeros(N_STATE),
-        np.zeros((N_STATE, N_STATE)),
-        np.zeros((N_STATE, N_STATE)),
+        np.zeros(n),
+        np.zeros((n, n)),
+        np.zeros((n, n)),
     )
 
 
@@ -547,7 +547,7 @@ def robust_range_update_coded(
     work,
 ):
     """:func:`robust_range_update` with the registry's range model (Python callers, tests)."""
-    mdl = resolve_model(table, RANGE_CODE, consts)
+    mdl = resolve_model(table, RANGE_CODE, consts, xp.shape[0])
     return robust_range_update(
         mdl, xp, P, meas, settings, p_soft, p_hard, rp, force_open, x_out, P_out, nu, status, weight, sc, work
     )
@@ -558,5 +558,5 @@ def irls_range_kernel_coded(
     table, consts, xp, P, meas, settings, mode, kc, x_out, P_out, nu_out, w_out, r_eff, work
 ):
     """:func:`irls_range_kernel` with the registry's range model (Python callers, tests)."""
-    mdl = resolve_model(table, RANGE_CODE, consts)
+    mdl = resolve_model(table, RANGE_CODE, consts, xp.shape[0])
     return irls_range_kernel(mdl, xp, P, meas, settings, mode, kc, x_out, P_out, nu_out, w_out, r_eff, work)

@@ -26,11 +26,11 @@ from numba import njit
 from forktrack.errors import ForktrackError
 from forktrack.estimation.iekf import chol_solve, cholesky
 from forktrack.estimation.locator import Estimate
-from forktrack.estimation.motion import N_STATE, predict_inplace, wrap_angle
+from forktrack.estimation.motion import RANGE_BIAS, predict_inplace, wrap_angle
 
 
 @njit(cache=True, error_model="numpy")
-def rts_kernel(t, x, P, q_lin, q_ang, xs, Ps):
+def rts_kernel(t, x, P, q_lin, q_ang, q_bias, xs, Ps):
     """Backward RTS pass over posteriors x (n, 8), P (n, 8, 8) at stamps t (n,) into xs, Ps.
     Returns the number of steps whose predicted covariance was not positive definite (those
     rows keep their filtered values)."""
@@ -38,61 +38,62 @@ def rts_kernel(t, x, P, q_lin, q_ang, xs, Ps):
     n_bad = 0
     xs[n - 1] = x[n - 1]
     Ps[n - 1] = P[n - 1]
-    xp = np.zeros(N_STATE)
-    Pp = np.zeros((N_STATE, N_STATE))
-    FP = np.zeros((N_STATE, N_STATE))
-    L = np.zeros((N_STATE, N_STATE))
-    C = np.zeros((N_STATE, N_STATE))
-    col = np.zeros(N_STATE)
-    d = np.zeros(N_STATE)
-    D = np.zeros((N_STATE, N_STATE))
+    ns = x.shape[1]
+    xp = np.zeros(ns)
+    Pp = np.zeros((ns, ns))
+    FP = np.zeros((ns, ns))
+    L = np.zeros((ns, ns))
+    C = np.zeros((ns, ns))
+    col = np.zeros(ns)
+    d = np.zeros(ns)
+    D = np.zeros((ns, ns))
     for k in range(n - 2, -1, -1):
         dt = t[k + 1] - t[k]
         xp[:] = x[k]
         Pp[:, :] = P[k]
         if dt > 0.0:
-            predict_inplace(xp, Pp, dt, q_lin, q_ang)
+            predict_inplace(xp, Pp, dt, q_lin, q_ang, q_bias)
         # F P_k: apply F to the rows of P_k (predict with zero noise on P_k's columns)
         FP[:, :] = P[k]
-        for j in range(N_STATE):
+        for j in range(ns):
             for p in range(2):
                 FP[p, j] += dt * FP[p + 2, j] + 0.5 * dt * dt * FP[p + 4, j]
                 FP[p + 2, j] += dt * FP[p + 4, j]
             FP[6, j] += dt * FP[7, j]
-        if not cholesky(Pp, L, N_STATE):
+        if not cholesky(Pp, L, ns):
             xs[k] = x[k]
             Ps[k] = P[k]
             n_bad += 1
             continue
         # C_kᵀ = (P⁻)⁻¹ F P_k, column by column
-        for j in range(N_STATE):
-            for i in range(N_STATE):
+        for j in range(ns):
+            for i in range(ns):
                 col[i] = FP[i, j]
-            chol_solve(L, N_STATE, col, col)
-            for i in range(N_STATE):
+            chol_solve(L, ns, col, col)
+            for i in range(ns):
                 C[j, i] = col[i]
-        for i in range(N_STATE):
+        for i in range(ns):
             d[i] = xs[k + 1, i] - xp[i]
         d[6] = wrap_angle(d[6])
-        for i in range(N_STATE):
+        for i in range(ns):
             s = x[k, i]
-            for j in range(N_STATE):
+            for j in range(ns):
                 s += C[i, j] * d[j]
             xs[k, i] = s
         xs[k, 6] = wrap_angle(xs[k, 6])
-        for i in range(N_STATE):
-            for j in range(N_STATE):
+        for i in range(ns):
+            for j in range(ns):
                 D[i, j] = Ps[k + 1, i, j] - Pp[i, j]
-        for i in range(N_STATE):
-            for j in range(N_STATE):
+        for i in range(ns):
+            for j in range(ns):
                 s = P[k, i, j]
-                for a in range(N_STATE):
+                for a in range(ns):
                     ca = C[i, a]
-                    for b in range(N_STATE):
+                    for b in range(ns):
                         s += ca * D[a, b] * C[j, b]
                 Ps[k, i, j] = s
-        for i in range(N_STATE):
-            for j in range(i + 1, N_STATE):
+        for i in range(ns):
+            for j in range(i + 1, ns):
                 v = 0.5 * (Ps[k, i, j] + Ps[k, j, i])
                 Ps[k, i, j] = v
                 Ps[k, j, i] = v
@@ -112,9 +113,16 @@ def smooth(est: Estimate) -> Estimate:
     P = np.ascontiguousarray(est.P, float)
     xs = np.zeros_like(x)
     Ps = np.zeros_like(P)
-    q_lin, q_ang = est.process_noise
-    n_bad = rts_kernel(np.ascontiguousarray(est.t_s, float), x, P, float(q_lin), float(q_ang), xs, Ps)
+    q_lin, q_ang, q_bias = (*est.process_noise, 0.0)[:3]
+    t = np.ascontiguousarray(est.t_s, float)
+    n_bad = rts_kernel(t, x, P, float(q_lin), float(q_ang), float(q_bias), xs, Ps)
     counts = dict(est.counts, smoother_not_pd=int(n_bad))
+    if est.range_bias_m is not None:
+        est = dataclasses.replace(
+            est,
+            range_bias_m=xs[:, RANGE_BIAS].copy(),
+            range_bias_sigma_m=np.sqrt(Ps[:, RANGE_BIAS, RANGE_BIAS]),
+        )
     return dataclasses.replace(
         est, state=xs, P=Ps, x_m=xs[:, 0].copy(), y_m=xs[:, 1].copy(), yaw_rad=xs[:, 6].copy(),
         cov_xx=Ps[:, 0, 0].copy(), cov_xy=Ps[:, 0, 1].copy(), cov_yy=Ps[:, 1, 1].copy(), counts=counts,

@@ -13,11 +13,12 @@ range diagnostics it receives). :func:`event_step`:
    a robust strategy (``RobustParams.enabled``), :func:`~forktrack.estimation.robust.robust_range_update`
    with the lost-track monitor kept in :class:`FilterState` ``bad_streak``.
 
-Records: :class:`FilterSettings` (process noise densities q_lin [m²/s⁵], q_ang [rad²/s³], the
-IEKF stop rule), :class:`FilterState` (x (8,), P (8, 8), t and bad_streak as 1-element arrays so
-the step advances them in place), :class:`Track` (per output row: state, position covariance,
-stamp, model code, iterations, converged, NIS, rejected / down-weighted ranges; the full
-posterior P when ``P_full`` has rows — what the smoother needs).
+Records: :class:`FilterSettings` (process noise densities q_lin [m²/s⁵], q_ang [rad²/s³], q_bias
+[m²/s] of the range offset, the IEKF stop rule), :class:`FilterState` (x (n,), P (n, n), n = 8, or
+9 with the range offset b, t and bad_streak as 1-element arrays so the step advances them in
+place), :class:`Track` (per output row: state, position covariance (xx, xy, yy, and b's variance
+with the offset), stamp, model code, iterations, converged, NIS, rejected / down-weighted ranges;
+the full posterior P when ``P_full`` has rows — what the smoother needs).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from forktrack.estimation.iekf import (
     resolve_with,
 )
 from forktrack.estimation.models.builtin import ObsKind
-from forktrack.estimation.motion import N_STATE, predict_inplace
+from forktrack.estimation.motion import RANGE_BIAS, predict_inplace
 from forktrack.estimation.robust import DOWNWEIGHT_LEVEL, ST_USED, make_scratch, robust_range_update
 
 __all__ = [
@@ -56,20 +57,20 @@ RANGE_CODE = int(ObsKind.RANGE)
 
 MeasTable = namedtuple("MeasTable", "y var aux p_soft p_hard status weight")
 Events = namedtuple("Events", "code t start count")
-FilterSettings = namedtuple("FilterSettings", "q_lin q_ang iekf")
+FilterSettings = namedtuple("FilterSettings", "q_lin q_ang q_bias iekf")
 FilterState = namedtuple("FilterState", "x P t bad_streak")
 Track = namedtuple("Track", "state cov t code it conv nis rej down P_full")
 StepBuffers = namedtuple("StepBuffers", "work scratch xo Po nu")
 
 
 @njit(cache=True)
-def make_step_buffers(max_m, aux_width):
+def make_step_buffers(max_m, aux_width, n):
     """Work arrays of :func:`event_step` for events of up to ``max_m`` components."""
     return StepBuffers(
-        make_work(max_m),
-        make_scratch(max_m, aux_width),
-        np.zeros(N_STATE),
-        np.zeros((N_STATE, N_STATE)),
+        make_work(max_m, n),
+        make_scratch(max_m, aux_width, n),
+        np.zeros(n),
+        np.zeros((n, n)),
         np.zeros(max_m),
     )
 
@@ -83,9 +84,9 @@ def event_step(table, fns, consts, code, t_ev, s, m, tab, fs, st, rp, buf):
     x, P = st.x, st.P
     dt = t_ev - st.t[0]
     if dt > 0.0:
-        predict_inplace(x, P, dt, fs.q_lin, fs.q_ang)
+        predict_inplace(x, P, dt, fs.q_lin, fs.q_ang, fs.q_bias)
         st.t[0] = t_ev
-    mdl = resolve_with(fns, table, code, consts[code])
+    mdl = resolve_with(fns, table, code, consts[code], x.shape[0])
     meas = Measurement(tab.y[s : s + m], tab.var[s : s + m], tab.aux[s : s + m], m)
     nrej = 0
     ndown = 0
@@ -129,7 +130,7 @@ def event_step(table, fns, consts, code, t_ev, s, m, tab, fs, st, rp, buf):
 @njit(cache=True, error_model="numpy")
 def run_events(table, consts, ev, tab, fs, st, rp, track, max_m):
     """The batch loop: :func:`event_step` for every event, output row e + 1 of ``track``."""
-    buf = make_step_buffers(max_m, tab.aux.shape[1])
+    buf = make_step_buffers(max_m, tab.aux.shape[1], st.x.shape[0])
     fns = model_functions(table)
     keep_P = track.P_full.shape[0] > 0
     for e in range(ev.code.shape[0]):
@@ -143,6 +144,8 @@ def run_events(table, consts, ev, tab, fs, st, rp, track, max_m):
         track.cov[r, 0] = P[0, 0]
         track.cov[r, 1] = P[0, 1]
         track.cov[r, 2] = P[1, 1]
+        if track.cov.shape[1] > 3:  # the range offset's variance
+            track.cov[r, 3] = P[RANGE_BIAS, RANGE_BIAS]
         track.t[r] = st.t[0]
         track.code[r] = c
         track.it[r] = it

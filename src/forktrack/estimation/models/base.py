@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import types
 
-from forktrack.estimation.motion import N_STATE
+from forktrack.estimation.motion import MAX_STATE
 
 #: numba signature of every model's evaluate(x, m, aux, consts, h, H)
 MODEL_SIG = types.void(
@@ -63,24 +63,28 @@ class MeasurementModel:
     def __post_init__(self) -> None:
         if (
             not self.cols
-            or any(not 0 <= c < N_STATE for c in self.cols)
-            or len(set(self.cols)) != len(self.cols)
+            or any(not 0 <= c < MAX_STATE for c in self.cols)
+            or list(self.cols) != sorted(set(self.cols))
         ):
-            raise ValueError(f"model {self.name}: cols must be distinct state indices, got {self.cols}")
+            raise ValueError(
+                f"model {self.name}: cols must be ascending distinct state indices, got {self.cols}"
+            )
         if len(self.angles) > MAX_ANGLES:
             raise ValueError(f"model {self.name}: at most {MAX_ANGLES} angle components")
 
     def h_and_jacobian(
         self, x: np.ndarray, aux: np.ndarray, consts: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(h(x) (m,), full H (m, 8)) as new arrays, for tests and Python callers."""
+        """(h(x) (m,), full H (m, n)) as new arrays, n = len(x), for tests and Python callers."""
         aux = np.ascontiguousarray(np.atleast_2d(np.asarray(aux, float)))
-        m = aux.shape[0]
+        x = np.ascontiguousarray(x, float)
+        m, n = aux.shape[0], x.shape[0]
         h = np.zeros(m)
-        Hc = np.zeros((m, N_STATE))
-        self.evaluate(np.ascontiguousarray(x, float), m, aux, np.ascontiguousarray(consts, float), h, Hc)
-        H = np.zeros((m, N_STATE))
-        H[:, list(self.cols)] = Hc[:, : len(self.cols)]
+        Hc = np.zeros((m, max(n, len(self.cols))))
+        self.evaluate(x, m, aux, np.ascontiguousarray(consts, float), h, Hc)
+        H = np.zeros((m, n))
+        cols = [c for c in self.cols if c < n]
+        H[:, cols] = Hc[:, : len(cols)]
         return h, H
 
     def residual(self, y: np.ndarray, h: np.ndarray) -> np.ndarray:
