@@ -39,15 +39,19 @@ import numpy as np
 
 from forktrack.errors import DataError
 from forktrack.estimation.config import LocatorConfig, parse_config
-from forktrack.estimation.iekf import IekfSettings
 from forktrack.estimation.initialise import InitWindow, initial_state
-from forktrack.estimation.locator import Estimate, consts_table, sensor_streams
+from forktrack.estimation.locator import (
+    Estimate,
+    consts_table,
+    filter_settings,
+    sensor_streams,
+    with_range_bias,
+)
 from forktrack.estimation.models import ObsKind, flow_from_px4, registry
 from forktrack.estimation.models.odom import odom_rows
-from forktrack.estimation.motion import N_STATE, StateIndex
+from forktrack.estimation.motion import N_STATE, RANGE_BIAS, StateIndex
 from forktrack.estimation.robust import RangeStatus, robust_params
 from forktrack.estimation.step import (
-    FilterSettings,
     FilterState,
     MeasTable,
     make_step_buffers,
@@ -78,6 +82,7 @@ COUNT_KEYS = (
     "flow_low_quality",
     "flow_rows_invalid",
     "flow_before_init",
+    "flow_clamped",
     "updates_uwb",
     "updates_imu",
     "updates_flow",
@@ -102,7 +107,8 @@ class OnlineLocator:
     frame, at time ``t`` [s] (the last batch's stamp). ``profile`` (a ChannelProfile) turns on the
     paper's range-bias correction (:func:`forktrack.campaign.correct_range_bias`). Any
     configuration of :func:`~forktrack.estimation.config.parse_config` works, robust ones included
-    (``last_status`` / ``last_weight``: the robust diagnostics of the last UWB cycle)."""
+    (``last_status`` / ``last_weight``: the robust diagnostics of the last UWB cycle).
+    ``estimate_range_bias`` adds the common range offset b as a 9th state (x[8], as run_locator)."""
 
     def __init__(
         self,
@@ -112,6 +118,7 @@ class OnlineLocator:
         *,
         profile=None,
         init_window_s: float | None = None,
+        estimate_range_bias: bool = False,
     ) -> None:
         self.cfg = c = cfg or LocatorConfig()
         self.sensors, self.strategy = parse_config(config_name)
@@ -119,17 +126,14 @@ class OnlineLocator:
         self.profile = profile
         self.init_window_s = init_window_s
         self.init_info = None  #: InitInfo of the initial fix
-        self._fs = FilterSettings(
-            c.jerk_sigma**2, float(c.yaw_accel_density), IekfSettings(int(c.max_iter), float(c.tol))
-        )
+        self._fs = filter_settings(c)
+        n = N_STATE + 1 if estimate_range_bias else N_STATE
         self._consts = consts_table(c, [s for s in registry.sensor_names() if s in self.sensors])
         self._imu_var = (
             np.array([c.imu_accel_sigma_mps2] * 2 + [c.imu_yaw_sigma_rad, c.imu_gyro_sigma_radps]) ** 2
         )
         self._flow_var = np.array([c.flow_velocity_sigma_mps] * 2 + [c.flow_yaw_rate_sigma_radps]) ** 2
-        self._st = FilterState(
-            np.zeros(N_STATE), np.zeros((N_STATE, N_STATE)), np.array([-np.inf]), np.zeros(1, np.int64)
-        )
+        self._st = FilterState(np.zeros(n), np.zeros((n, n)), np.array([-np.inf]), np.zeros(1, np.int64))
         self.initialised = False
         self.last = (0, False, np.nan)  #: (iterations, converged, nis) of the last update
         self.last_status = np.zeros(0, np.int64)
@@ -176,7 +180,7 @@ class OnlineLocator:
     def _ensure_buffers(self, m: int) -> None:
         if getattr(self, "_max_m", 0) < m:
             self._max_m = m
-            self._buf = make_step_buffers(m, 3)
+            self._buf = make_step_buffers(m, 3, self._st.x.shape[0])
 
     def _anchor_rows(self, anchor_id: np.ndarray) -> np.ndarray:
         """Anchor-table row of each id (−1 where unknown)."""
@@ -285,6 +289,8 @@ class OnlineLocator:
             return Step.SKIPPED
         self.counts["uwb_cycles_before_init"] -= 1
         x0, P0 = initial_state(fix, self.cfg, self._prior_imu_yaw)
+        if self._st.x.shape[0] > N_STATE:
+            x0, P0 = with_range_bias(x0, P0, self.cfg.range_bias_sigma_m)
         self._st.x[:], self._st.P[:, :] = x0, P0
         self._st.t[0] = self._t0 = float(t)
         self._st.bad_streak[0] = 0
@@ -328,7 +334,11 @@ class OnlineLocator:
         quality: int,
     ) -> Step:
         """One PX4Flow row at stamp ``t`` [s] (end of its integration interval); u from the PX4
-        fields as :func:`~forktrack.estimation.models.flow_from_px4`."""
+        fields as :func:`~forktrack.estimation.models.flow_from_px4`. It is processed at its
+        mid-interval stamp t − Δt/2 (models/flow.py); a row whose mid-interval stamp the filter has
+        already passed (a live feed: IMU rows after t − Δt/2 came first) is processed at the
+        filter's time instead and counted in ``flow_clamped`` (:func:`run_online` feeds in
+        mid-interval order, as run_locator processes, and never clamps)."""
         if "flow" not in self.sensors:
             return Step.SKIPPED
         self.counts["flow_rows"] += 1
@@ -342,7 +352,11 @@ class OnlineLocator:
         if not (dt > 0 and h > 0 and np.isfinite(y).all()):
             self.counts["flow_rows_invalid"] += 1
             return Step.SKIPPED
-        return self._after_init("flow", t, y, self._flow_var, np.full((3, 1), dt))
+        t_mid = t - 0.5 * dt
+        if self.initialised and t_mid < self.t <= t:
+            self.counts["flow_clamped"] += 1
+            t_mid = self.t
+        return self._after_init("flow", t_mid, y, self._flow_var, np.full((3, 1), dt))
 
     def add_odom(self, t: float, speed_mps: float, yaw_rate_radps: float) -> Step:
         """One odometry row at stamp ``t`` [s]: forward speed [m/s] and yaw rate [rad/s], either NaN."""
@@ -412,6 +426,7 @@ def run_online(
     init_window_s: float | None = None,
     odom: OdomStream | None = None,
     evidence=None,
+    estimate_range_bias: bool = False,
 ) -> Estimate:
     """Feed whole streams batch by batch through an :class:`OnlineLocator`, in run_locator's order;
     returns one row per INIT/UPDATE (a REVISED step rewrites the initial row)."""
@@ -420,12 +435,17 @@ def run_online(
     for s in sensors - {"uwb"}:
         if streams.get(registry.sensor(s).stream) is None:
             raise DataError(f"configuration {config_name!r} needs a {s} stream", field=s)
-    loc = OnlineLocator(anchors, config_name, cfg, profile=profile, init_window_s=init_window_s)
+    loc = OnlineLocator(
+        anchors, config_name, cfg, profile=profile, init_window_s=init_window_s,
+        estimate_range_bias=estimate_range_bias,
+    )  # fmt: skip
     bounds = batch_bounds(ranges.t_s, ranges.seq)
     times = {int(ObsKind.RANGE): ranges.t_s[bounds[1:] - 1] if len(ranges) else np.zeros(0)}
     for name, code in (("imu", ObsKind.IMU), ("flow", ObsKind.FLOW), ("odom", ObsKind.ODOM)):
         if name in sensors:
             times[int(code)] = streams[name].t_s
+    if "flow" in sensors:  # flow rows are processed at mid-interval (OnlineLocator.add_flow)
+        times[int(ObsKind.FLOW)] = flow.t_s - 0.5 * flow.integration_time_s
     codes, idx = merge_batches(times)
     rows: list[tuple] = []
     for c, b in zip(codes.tolist(), idx.tolist(), strict=True):
@@ -433,7 +453,18 @@ def run_online(
         if step in (Step.INIT, Step.UPDATE, Step.REVISED):
             kind = c if step == Step.UPDATE else 0
             it, conv, nis = loc.last if step == Step.UPDATE else (0, True, np.nan)
-            row = (loc.t, loc.x.copy(), loc.P[0, 0], loc.P[0, 1], loc.P[1, 1], kind, it, conv, nis)
+            row = (
+                loc.t,
+                loc.x.copy(),
+                loc.P[0, 0],
+                loc.P[0, 1],
+                loc.P[1, 1],
+                kind,
+                it,
+                conv,
+                nis,
+                loc.P[-1, -1],
+            )
             if step == Step.REVISED:
                 rows[-1] = row
             else:
@@ -457,7 +488,7 @@ def _feed(loc: OnlineLocator, c: int, b: int, t: float, ranges, bounds, imu, flo
         return loc.add_imu(t, imu.ax_mps2[b], imu.ay_mps2[b], imu.yaw_rad[b], imu.wz_radps[b])
     if c == ObsKind.FLOW:
         return loc.add_flow(
-            t,
+            float(flow.t_s[b]),
             flow.integrated_x_rad[b],
             flow.integrated_y_rad[b],
             flow.integrated_zgyro_rad[b],
@@ -470,7 +501,7 @@ def _feed(loc: OnlineLocator, c: int, b: int, t: float, ranges, bounds, imu, flo
 
 def _estimate(rows: list[tuple], counts: dict[str, int]) -> Estimate:
     n = len(rows)
-    state = np.array([r[1] for r in rows]).reshape(n, N_STATE)
+    state = np.array([r[1] for r in rows]).reshape(n, -1) if n else np.zeros((0, N_STATE))
     kinds = (
         (0, float),
         (2, float),
@@ -496,4 +527,8 @@ def _estimate(rows: list[tuple], counts: dict[str, int]) -> Estimate:
         nis,
         state,
         dict(counts),
+        range_bias_m=state[:, RANGE_BIAS].copy() if state.shape[1] > RANGE_BIAS else None,
+        range_bias_sigma_m=(
+            np.sqrt(np.array([r[9] for r in rows], float)) if state.shape[1] > RANGE_BIAS else None
+        ),
     )
