@@ -35,6 +35,10 @@ max_iter: 50                     # iteration limit
 tol: 1.0e-4                      # stop when the cost falls by less than this fraction
 unknown_anchor: error            # error | skip: a range to an anchor that is not listed
 
+# --- common range offset b (only with `locate --estimate-range-bias`) ---
+range_bias_sigma_m: 0.3          # prior σ of b [m]
+range_bias_rw_density: 1.0e-4    # random-walk spectral density of b [m²/s]; 0: constant
+
 # --- robust UWB strategies (configurations <sensors>+gate|loo|huber|cauchy|cls|nlos; docs/nlos.md) ---
 robust:
   gate_probability: 0.997        # χ²₁ quantile of the per-range innovation gate
