@@ -82,7 +82,8 @@ def test_fit_path_offset_learns_the_residual_over_the_traced_path(tmp_path):
     fit_to_file([KOLA], tmp_path / "p.yaml", cfg)
     prof = get_profile(str(tmp_path / "p.yaml"))
     geo = prof.extras["nlos_hard_geometry"]
-    assert geo["tracer"] == {"max_bounces": 2, "diffraction": True, "path_rule": "strongest"}  # FitConfig default
+    # FitConfig's default path rule is recorded with the tracer settings
+    assert geo["tracer"] == {"max_bounces": 2, "diffraction": True, "path_rule": "strongest"}
     assert "diffraction" in geo["kinds"]
     assert any("residual r − L" in n for n in prof.notes)
     assert np.any(prof.offset_m[2] != 0.0)  # the residual, not the paper's zero
