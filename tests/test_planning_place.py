@@ -10,10 +10,11 @@ import yaml
 
 from forktrack.cli import main
 from forktrack.commands.place import place_to_file
+from forktrack.commands.place_select import campaign_maes
 from forktrack.errors import ForktrackError
 from forktrack.planning.candidates import MOUNT_OFFSET_M, candidate_points, read_candidates_csv
-from forktrack.planning.objective import E_CAP_M, cell_errors
-from forktrack.planning.optimize import PlacementProblem, greedy
+from forktrack.planning.objective import E_CAP_M, cell_errors, score
+from forktrack.planning.optimize import PlacementProblem, diverse_top, greedy, hausdorff_m
 from forktrack.planning.site import site_of
 from forktrack.scenario import load_scenario
 from forktrack.scene import build_scene
@@ -60,6 +61,33 @@ def test_uncovered_cells_are_charged_by_anchors_heard():
     np.testing.assert_allclose(cell_errors(sums), [E_CAP_M, E_CAP_M * 2 / 3, 0.0])
 
 
+def test_mean_objective_is_the_mean_of_the_bound_with_bias():
+    sums = np.zeros((10, 2))
+    # cell 0: J = 100 I (tr J^-1 = 0.02 m^2), H = 2 I, g = (0.2, 0) m -> b = (0.1, 0) m; 3 links
+    sums[[0, 2], 0] = 100.0
+    sums[[3, 5], 0] = 2.0
+    sums[6, 0], sums[8, 0] = 0.2, 3
+    sums[8, 1] = 1  # cell 1: one anchor heard -> 2 m * (1 - 1/6)
+    expected = (np.sqrt(0.02 + 0.1**2) + E_CAP_M * 5 / 6) / 2
+    assert score("mean", sums) == pytest.approx(expected, rel=1e-12)
+    with pytest.raises(ValueError, match="unknown objective"):
+        score("median", sums)
+
+
+def test_hausdorff_and_diverse_top_skip_near_duplicate_layouts():
+    fine = np.array([[0.0, 0, 3], [0.5, 0, 3], [5, 0, 3], [10, 0, 3]])
+    assert hausdorff_m(fine[[0, 2], :2], fine[[1, 2], :2]) == pytest.approx(0.5)
+    assert hausdorff_m(fine[[0, 2], :2], fine[[0, 3], :2]) == pytest.approx(5.0)
+    prob = PlacementProblem(None, np.zeros((0, 2)), np.zeros((0, 3)), fine, np.arange(4), "mean", 1.0)
+    prob.history = {(0, 2): 1.0, (1, 2): 1.1, (0, 3): 1.2, (2, 3): 1.3, (1, 3): 0.9}
+    top = diverse_top(prob, 3, 1.0)
+    # (1, 3) best; (0, 2) is 5 m from it; (1, 2) is 0.5 m from (0, 2) and (0, 3) 0.5 m from
+    # (1, 3): both dropped; (2, 3) is 4.5 m from (1, 3) and 5 m from (0, 2)
+    assert [tuple(idx.tolist()) for idx, _ in top] == [(1, 3), (0, 2), (2, 3)]
+    assert [v for _, v in top] == [0.9, 1.0, 1.3]
+    assert len(diverse_top(prob, 2, 1.0)) == 2 and len(diverse_top(prob, 5, 6.0)) == 1
+
+
 def test_greedy_finds_the_exhaustive_best_first_anchor(scenario_dict, write_scenario):
     loaded = load_scenario(write_scenario(scenario_dict))
     site = site_of(loaded.scenario)
@@ -68,8 +96,11 @@ def test_greedy_finds_the_exhaustive_best_first_anchor(scenario_dict, write_scen
     xy = np.array([[2.0, 2.0], [7.0, 6.0], [3.0, 6.5], [8.5, 4.0]])
     prob = PlacementProblem(site, xy, fixed, fine, np.arange(fine.shape[0]), "mix", 1.0)
     pick = greedy(prob, 1)
+    remembered = dict(prob.history)  # greedy's last round: one complete layout per candidate
     scores = [prob.score_of(np.array([i])) for i in range(fine.shape[0])]
     assert scores[int(pick[0])] == pytest.approx(min(scores))
+    assert sorted(remembered) == [(i,) for i in range(fine.shape[0])]
+    np.testing.assert_allclose([remembered[(i,)] for i in range(fine.shape[0])], scores, rtol=1e-9)
 
 
 def test_place_add_writes_scenario_report_and_pictures(tmp_path, scenario_dict, write_scenario):
@@ -79,13 +110,29 @@ def test_place_add_writes_scenario_report_and_pictures(tmp_path, scenario_dict, 
         "x_m,y_m,z_m\n" + "".join(f"{x},{y},2.5\n" for x, y in [(5, 0.3), (9.7, 4), (5, 7.7), (0.3, 4)])
     )
     out = tmp_path / "res" / "placed.yaml"
-    rep = place_to_file(str(path), out, add=2, mount=str(csv), validate_runs=2, seed=3)
+    rep = place_to_file(
+        str(path), out, add=2, mount=str(csv), validate_runs=2, seed=3, select_top=3, select_runs=2
+    )
     placed = load_scenario(out)
     ids = [a.id for a in placed.scenario.anchors]
     assert ids == ["1", "2", "3", "4", "5", "6"] and placed.scenario.name == "box-room-placed"
     new = {(a.x, a.y) for a in placed.scenario.anchors[4:]}
     assert new <= {(5, 0.3), (9.7, 4), (5, 7.7), (0.3, 4)}
-    assert rep["objective"]["proposed"] <= rep["objective"]["greedy"]
+    assert rep["objective"]["best"] <= rep["objective"]["greedy"]
+    # selection: 3 distinct layouts of the 6 pairs, seed = campaign seed + 2, the lowest MAE wins
+    sel = rep["selection"]
+    assert sel["seed"] == 2021 and sel["runs"] == 2 and len(sel["layouts"]) == 3
+    assert sel["layouts"][0]["objective"] == pytest.approx(rep["objective"]["best"])
+    chosen = sel["layouts"][sel["chosen_rank"]]
+    assert chosen["mae_m"] == min(r["mae_m"] for r in sel["layouts"])
+    assert rep["objective"]["proposed"] == pytest.approx(chosen["objective"])
+    placed_new = sorted((a.x, a.y, a.z) for a in placed.scenario.anchors[4:])
+    assert sorted(map(tuple, chosen["new_anchors"])) == placed_new
+    # the selection campaign is a campaign of that layout under the scenario's own name
+    data = yaml.safe_load(out.read_text())
+    summary, _ = campaign_maes(load_scenario(str(path)), data, 2, 2021)
+    assert summary["mae_m"] == pytest.approx(chosen["mae_m"], abs=1e-6)
+    assert "Selection by a short campaign" in (tmp_path / "res" / "placed.report.md").read_text()
     v = rep["validation"]
     assert v["runs"] == 2 and v["seed"] == 2020 and v["verdict"] in ("better", "worse", "not distinguishable")
     assert v["mae_ratio"] == pytest.approx(v["proposed"]["mae_m"] / v["original"]["mae_m"], abs=1e-4)
@@ -111,6 +158,8 @@ def test_place_add_writes_scenario_report_and_pictures(tmp_path, scenario_dict, 
         (["--anchors", "2", "--cell", "0"], "--cell"),
         (["--anchors", "2", "--objective", "best"], "--objective"),
         (["--anchors", "2", "--height", "nan"], "--height"),
+        (["--anchors", "2", "--select-top", "0"], "--select-top"),
+        (["--anchors", "2", "--select-runs", "-1"], "--select-runs"),
         (["--anchors", "2", "--mount", "roof"], "--mount"),
         (["--anchors", "5", "--mount", "CSV"], "only 4 candidate positions"),
         (["--anchors", "2", "--mount", "BROKEN"], "line 3"),
@@ -178,7 +227,9 @@ def test_placed_scenario_repoints_a_route_log(tmp_path, scenario_dict, write_sce
     path = src / "scn.yaml"
     path.write_text(yaml.safe_dump(scenario_dict, sort_keys=False))
     out = tmp_path / "elsewhere" / "deep" / "p.yaml"
-    place_to_file(str(path), out, add=1, mount="walls", height_m=2.5, validate_runs=1, figures=False)
+    place_to_file(
+        str(path), out, add=1, mount="walls", height_m=2.5, validate_runs=1, select_runs=0, figures=False
+    )
     placed = load_scenario(out)  # checks the route, so the log must resolve from the new place
     assert placed.scenario.route.log == "../../site/cmd.csv"
     assert len(placed.scenario.anchors) == 5

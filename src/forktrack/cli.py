@@ -645,7 +645,7 @@ def place_cmd(
         str, typer.Option("--mount", help="walls, pillars, ceiling, or a candidates CSV (x_m,y_m,z_m).")
     ] = "walls",
     height: Annotated[float | None, typer.Option("--height", help="Mounting height [m].")] = None,
-    objective: Annotated[str, typer.Option("--objective", help="p95, coverage4 or mix.")] = "p95",
+    objective: Annotated[str, typer.Option("--objective", help="mean, p95, coverage4 or mix.")] = "mean",
     area: Annotated[str, typer.Option("--area", help="Work area: route or floor.")] = "route",
     cell: Annotated[float, typer.Option("--cell", help="Floor cell of the work area [m].")] = 0.5,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the CMA-ES refinement.")] = 0,
@@ -655,19 +655,37 @@ def place_cmd(
     validate_seed: Annotated[
         int | None, typer.Option("--validate-seed", min=0, help="Seed of the validation campaign.")
     ] = None,
+    select_top: Annotated[
+        int, typer.Option("--select-top", help="Distinct best layouts the selection campaign compares.")
+    ] = 6,
+    select_runs: Annotated[
+        int, typer.Option("--select-runs", help="Replays per layout in the selection campaign (0: none).")
+    ] = 10,
+    select_seed: Annotated[
+        int | None, typer.Option("--select-seed", min=0, help="Seed of the selection campaign.")
+    ] = None,
 ) -> None:
-    """Propose anchor positions (greedy + CMA-ES) and check them with a campaign."""
+    """Propose anchor positions (greedy + CMA-ES, then the filter picks among the best) and check
+    them with a campaign."""
     from .commands.place import place_to_file
 
     rep = place_to_file(
         scenario, out, anchors=anchors, add=add, mount=mount, height_m=height, objective=objective, area=area,
         cell_m=cell, seed=seed, validate_runs=validate_runs, validate_seed=validate_seed,
+        select_top=select_top, select_runs=select_runs, select_seed=select_seed,
     )  # fmt: skip
     o = rep["objective"]
     typer.echo(
         f"objective {o['name']} over the {o['area']}: "
         f"original {o['original']:.4f}, proposed {o['proposed']:.4f}"
     )
+    if "selection" in rep:
+        sel = rep["selection"]
+        maes = ", ".join(f"{r['mae_m']:.3f}" for r in sel["layouts"])
+        typer.echo(
+            f"selection ({sel['runs']} runs, uwb, seed {sel['seed']}): MAE of the {len(sel['layouts'])} "
+            f"best distinct layouts {maes} m; chose rank {sel['chosen_rank']}"
+        )
     if "validation" in rep:
         v = rep["validation"]
         typer.echo(

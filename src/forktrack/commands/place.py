@@ -5,6 +5,10 @@ Outputs next to ``out`` (a ``.yaml`` path): the scenario ``out`` with the propos
 validation campaign), and the pictures under ``<stem>-figures/``. Every option and input is checked
 before anything is written.
 
+Selection (:mod:`.place_select`): with ``select_runs`` > 0 the optimiser's best layout and up
+to ``select_top − 1`` distinct runners-up are replayed ``select_runs`` times (seed
+``select_seed``, by default the campaign seed + 2) and the lowest MAE is proposed.
+
 Validation (issue 12, step 3): the scenario's route is replayed ``validate_runs`` times on the
 original and on the proposed layout (configuration ``uwb``, the same seed tree and scenario name,
 so replay r of both layouts shares its actuation noise), with ``validate_seed`` — by default the
@@ -18,14 +22,12 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import yaml
 from scipy import stats
 
-from ..campaign import run_campaign
 from ..errors import ForktrackError
 from ..io.atomic import atomic_write_text
 from ..planning.figures import make_map_figure
@@ -36,6 +38,7 @@ from ..report.figures import save_figure
 from ..report.floorplan import floorplan_of
 from ..scenario import load_scenario, parse_scenario, read_yaml
 from .place_report import report_markdown
+from .place_select import campaign_maes, select_layout
 
 PLAN_CELL_M = 0.25  #: cell of the before/after maps in the report [m]
 
@@ -88,16 +91,10 @@ def _paired(orig: list[float], new: list[float]) -> dict:
 
 def validate(loaded, data: dict, runs: int, seed: int) -> dict:
     """Paired ``uwb`` campaigns of the original and the proposed layout (module docstring)."""
-    copy = dict(data, name=loaded.scenario.name)  # the same name: the same seed tree per replay
-    if loaded.scenario.route.log is not None:
-        copy["route"] = dict(copy["route"], log=str(loaded.resolve(loaded.scenario.route.log).resolve()))
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "proposed.yaml"
-        path.write_text(yaml.safe_dump(copy, sort_keys=False), encoding="utf-8")
-        res = {}
-        for key, p in (("original", str(loaded.path)), ("proposed", str(path))):
-            sr = next(iter(run_campaign([p], runs=runs, configs=["uwb"], seed=seed).scenarios.values()))
-            res[key] = (sr.config_summary("uwb"), [r.configs["uwb"].metrics.mae_m for r in sr.runs])
+    res = {
+        "original": campaign_maes(loaded, None, runs, seed),
+        "proposed": campaign_maes(loaded, data, runs, seed),
+    }
     out = {"config": "uwb", "runs": runs, "seed": seed}
     for key, (summ, _) in res.items():
         out[key] = {
@@ -130,6 +127,7 @@ def _report(scn, req: PlacementRequest, pl: Placement, data: dict, out: Path) ->
             "area": req.area,
             "original": round(pl.original_score, 6),
             "greedy": round(pl.greedy_score, 6),
+            "best": round(pl.best_score, 6),
             "proposed": round(pl.score, 6),
             "original_parts": pl.original,
             "proposed_parts": pl.after,
@@ -159,20 +157,33 @@ def place_to_file(
     *,
     validate_runs: int = 20,
     validate_seed: int | None = None,
+    select_top: int = 6,
+    select_runs: int = 10,
+    select_seed: int | None = None,
     figures: bool = True,
     **request,
 ) -> dict:
-    """Run ``place`` (keywords of :class:`PlacementRequest`), validate, write; return the report."""
+    """Run ``place`` (keywords of :class:`PlacementRequest`), select among the best layouts by a
+    campaign, validate, write; return the report."""
     out = _check_out(out)
-    req = PlacementRequest(**request)
-    req.check()
-    if validate_runs < 0:
-        raise ForktrackError(f"must be >= 0, got {validate_runs}", field="--validate-runs")
+    PlacementRequest(**request, alternatives=select_top).check()
+    req = PlacementRequest(**request, alternatives=select_top if select_runs > 0 else 1)
+    for value, opt in ((validate_runs, "--validate-runs"), (select_runs, "--select-runs")):
+        if value < 0:
+            raise ForktrackError(f"must be >= 0, got {value}", field=opt)
     loaded = load_scenario(scenario)
     scn = loaded.scenario
     pl = place(loaded, req)
-    data = placed_scenario(loaded, pl, out, f"{scn.name}-placed")
+    name = f"{scn.name}-placed"
+    selection = None
+    if select_runs > 0 and len(pl.alternatives) > 1:
+        seed = scn.campaign.seed + 2 if select_seed is None else select_seed
+        layout_data = lambda p: placed_scenario(loaded, p, out, name)  # noqa: E731
+        pl, selection = select_layout(loaded, pl, layout_data, select_runs, seed)
+    data = placed_scenario(loaded, pl, out, name)
     report = _report(scn, req, pl, data, out)
+    if selection is not None:
+        report["selection"] = selection
     site = site_of(scn)
     before = evaluate_layout(site, np.array([[a.x, a.y, a.z] for a in scn.anchors]), PLAN_CELL_M)
     after = evaluate_layout(site, np.array([[a["x"], a["y"], a["z"]] for a in data["anchors"]]), PLAN_CELL_M)

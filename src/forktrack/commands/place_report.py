@@ -32,7 +32,8 @@ def report_markdown(rep: dict, fig_dir: str) -> str:
             f"| {label} | {obj[key]:.4f} | {_m(p['p95_error_m'])} | {_m(p['mean_error_m'])} | "
             f"{_pct(p['fraction_covered'])} | {_pct(p['fraction_los_ge_4'])} |"
         )
-    lines += ["", f"Greedy start: {obj['greedy']:.4f}; after CMA-ES: {obj['proposed']:.4f}.", ""]
+    lines += ["", f"Greedy start: {obj['greedy']:.4f}; best after CMA-ES: {obj['best']:.4f}.", ""]
+    lines += _selection_lines(rep.get("selection"))
     lines += [
         "## Floor maps (0.25 m cells, whole floor)",
         "",
@@ -85,3 +86,23 @@ def _validation_lines(v: dict | None) -> list[str]:
             f"{v['mae_difference_m']:+.3f} m, 95 % CI [{lo:+.3f}, {hi:+.3f}] m → **{v['verdict']}**.",
         ]
     return lines
+
+
+def _selection_lines(sel: dict | None) -> list[str]:
+    if sel is None:
+        return []
+    lines = [
+        "## Selection by a short campaign",
+        "",
+        f"The optimiser's best layout and its distinct runners-up, {sel['runs']} replays each, "
+        f"configuration `{sel['config']}`, seed {sel['seed']} (paired); the lowest MAE is proposed "
+        f"(rank {sel['chosen_rank']}).",
+        "",
+        "| rank | objective | MAE | new anchors (x, y, z) [m] |",
+        "|---|---|---|---|",
+    ]
+    for r in sel["layouts"]:
+        pts = "; ".join(f"({x:.2f}, {y:.2f}, {z:.2f})" for x, y, z in r["new_anchors"])
+        mark = " **(chosen)**" if r["rank"] == sel["chosen_rank"] else ""
+        lines.append(f"| {r['rank']}{mark} | {r['objective']:.4f} | {r['mae_m']:.3f} m | {pts} |")
+    return [*lines, ""]

@@ -14,6 +14,9 @@ work area (``f₄`` = fraction of cells with n_LOS ≥ 4):
 - ``p95``       P₉₅(e) + 0.1 · mean(e)          [m]
 - ``coverage4`` (1 − f₄) + 0.01 · mean(e) / E_CAP
 - ``mix``       ½ P₉₅(e) + ½ mean(e) + 0.5 m · (1 − f₄)
+- ``mean``      mean(e)                          [m]: on the route work area, whose points weigh
+                                                  the time spent there, the bound's estimate of
+                                                  the campaign's MAE (the mean error over time)
 
 The small mean terms break ties between layouts of equal percentile or coverage (common while
 few anchors are placed). Arrays may carry a trailing candidate axis: every function works on
@@ -28,7 +31,7 @@ from .bound import MIN_LINKS, LinkWeights
 from .links import FloorLinks
 
 E_CAP_M = 2.0  #: error charged to a cell with fewer than 3 anchors heard [m]
-OBJECTIVES = ("p95", "coverage4", "mix")
+OBJECTIVES = ("p95", "coverage4", "mix", "mean")
 _SINGULAR = 1e-9
 
 
@@ -80,6 +83,8 @@ def score(name: str, sums: np.ndarray) -> np.ndarray | float:
     """The objective ``name`` of summed terms (10, M[, C])."""
     e = cell_errors(sums)
     mean = e.mean(axis=0)
+    if name == "mean":
+        return mean
     f4 = (sums[LOS_ROW] >= 4 - 1e-9).mean(axis=0)
     if name == "coverage4":
         return (1.0 - f4) + 0.01 * mean / E_CAP_M

@@ -14,7 +14,11 @@ F fixed anchors, to minimise an objective of :mod:`.objective` over the work-are
    charged +1 per duplicate. The budget is a fixed number of evaluations set from the problem size
    (:func:`cma_budget`), never from the wall clock, so the same seed gives the same layout.
 
-The best layout seen (greedy's included) is returned.
+The best layout seen (greedy's included) is returned. Every scored layout is remembered, so
+:func:`diverse_top` can hand the next-best *distinct* layouts to a filter campaign
+(``forktrack place``'s selection step): layouts are distinct when their Hausdorff distance
+(the farthest any anchor of one is from the nearest anchor of the other) is at least
+``min_separation_m`` — shifting one anchor by a candidate step does not make a new layout.
 """
 
 from __future__ import annotations
@@ -44,6 +48,7 @@ class PlacementProblem:
     objective: str
     spacing_m: float
     evaluations: int = field(default=0)
+    history: dict = field(default_factory=dict)  #: sorted index tuple → score of every layout scored
 
     def terms(self, anchors_xyz: np.ndarray) -> np.ndarray:
         """(10, M, A) link terms of the anchors ``anchors_xyz`` to the work-area points."""
@@ -62,7 +67,9 @@ class PlacementProblem:
         self.evaluations += 1
         anchors = np.concatenate([self.fixed_xyz, self.fine[new_idx]])
         value = float(score(self.objective, self.terms(anchors).sum(axis=2)))
-        return value + float(len(new_idx) - len(set(new_idx.tolist())))
+        value += float(len(new_idx) - len(set(new_idx.tolist())))
+        self.history[tuple(sorted(int(i) for i in new_idx))] = value
+        return value
 
 
 def greedy(problem: PlacementProblem, k: int) -> np.ndarray:
@@ -78,6 +85,10 @@ def greedy(problem: PlacementProblem, k: int) -> np.ndarray:
         values = np.asarray(score(problem.objective, base[:, :, None] + cand))
         values[chosen] = np.inf
         best = int(np.argmin(values))  # ties: the first candidate in the set's order
+        if len(chosen) == k - 1:  # the last round scored a complete layout per candidate
+            for c in np.flatnonzero(np.isfinite(values)):
+                key = tuple(sorted(int(problem.coarse[i]) for i in (*chosen, int(c))))
+                problem.history.setdefault(key, float(values[c]))
         chosen.append(best)
         base = base + cand[:, :, best]
     return problem.coarse[np.array(chosen, dtype=np.int64)]
@@ -118,3 +129,25 @@ def refine_cma(
                 best, best_idx = v, idx
         es.tell(xs, values)
     return best_idx, best
+
+
+def hausdorff_m(a_xy: np.ndarray, b_xy: np.ndarray) -> float:
+    """Hausdorff distance [m] between two sets of anchor positions (P, 2) and (Q, 2)."""
+    d = np.hypot(*(a_xy[:, None, :] - b_xy[None, :, :]).transpose(2, 0, 1))
+    return float(max(d.min(axis=1).max(), d.min(axis=0).max()))
+
+
+def diverse_top(
+    problem: PlacementProblem, count: int, min_separation_m: float
+) -> list[tuple[np.ndarray, float]]:
+    """Up to ``count`` scored layouts (indices into ``fine``, score), best first, each at least
+    ``min_separation_m`` (Hausdorff, module docstring) from every better one kept."""
+    kept: list[tuple[np.ndarray, float]] = []
+    for key, value in sorted(problem.history.items(), key=lambda kv: (kv[1], kv[0])):
+        if len(kept) == count:
+            break
+        idx = np.array(key, dtype=np.int64)
+        xy = problem.fine[idx, :2]
+        if all(hausdorff_m(xy, problem.fine[k, :2]) >= min_separation_m for k, _ in kept):
+            kept.append((idx, value))
+    return kept

@@ -4,6 +4,9 @@ Work area (``area``): ``route`` — the scenario's noise-free route sampled at t
 every point weighs as much time as the forklift spends there, as the campaign's MAE does);
 ``floor`` — every free floor cell of size ``cell_m``. Candidates come from
 :mod:`.candidates`; the greedy phase uses at most :data:`MAX_GREEDY` of them (every k-th).
+Besides the best layout, :func:`place` returns up to ``alternatives`` − 1 runners-up, each at
+least :data:`ALTERNATIVE_SEPARATION_M` (Hausdorff) from every better one, for the filter
+campaign of ``forktrack place`` to choose from (:func:`.optimize.diverse_top`).
 """
 
 from __future__ import annotations
@@ -21,10 +24,11 @@ from .candidates import MOUNTS, candidate_points, default_height
 from .grid import check_cell, floor_grid
 from .objective import OBJECTIVES, objective_parts
 from .objective import score as score_fn
-from .optimize import PlacementProblem, cma_budget, greedy, refine_cma
+from .optimize import PlacementProblem, cma_budget, diverse_top, greedy, hausdorff_m, refine_cma
 from .site import site_of
 
 MAX_GREEDY = 400  #: candidates scored by the greedy phase
+ALTERNATIVE_SEPARATION_M = 1.0  #: runners-up differ from better layouts by at least this [m]
 AREAS = ("route", "floor")
 
 
@@ -34,11 +38,12 @@ class PlacementRequest:
     add: int | None = None  #: keep the layout, add K anchors
     mount: str = "walls"
     height_m: float | None = None
-    objective: str = "p95"
+    objective: str = "mean"
     seed: int = 0
     area: str = "route"
     cell_m: float = 0.5
     spacing_m: float = 0.25
+    alternatives: int = 1  #: layouts returned: the best and up to this − 1 distinct runners-up
 
     def check(self) -> int:
         """Validate the options; return K, the number of anchors to place."""
@@ -59,6 +64,8 @@ class PlacementRequest:
         check_cell(self.spacing_m, "--spacing")
         if self.seed < 0:
             raise ForktrackError(f"must be >= 0, got {self.seed}", field="--seed")
+        if not isinstance(self.alternatives, int) or self.alternatives < 1:
+            raise ForktrackError(f"must be an integer >= 1, got {self.alternatives!r}", field="--select-top")
         return k
 
 
@@ -69,12 +76,15 @@ class Placement:
     candidates: np.ndarray
     height_m: float | None
     greedy_score: float
-    score: float
+    score: float  #: the objective of ``new_xyz``
+    best_score: float  #: the lowest objective found (``score`` unless a campaign chose otherwise)
     original_score: float  #: the objective of the scenario's own layout
     original: dict  #: objective parts of the scenario's layout on the work area
     after: dict  #: the same for the proposed layout
     evaluations: int
     route_xy: np.ndarray
+    #: the best layout and its distinct runners-up: dicts new_xyz (K, 3), score, parts; best first
+    alternatives: list
 
 
 def work_area(loaded: LoadedScenario, site, area: str, cell_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -117,7 +127,20 @@ def place(loaded: LoadedScenario, req: PlacementRequest) -> Placement:
     best, score = refine_cma(prob, start, cma_seed(req.seed), cma_budget(prob, k))
     if g_score <= score:
         best, score = start, g_score
-    after = objective_parts(prob.terms(np.concatenate([fixed, fine[best]])).sum(axis=2))
+    runners = [
+        (idx, v)
+        for idx, v in diverse_top(prob, req.alternatives, ALTERNATIVE_SEPARATION_M)
+        if hausdorff_m(fine[idx, :2], fine[best, :2]) >= ALTERNATIVE_SEPARATION_M
+    ]
+    alternatives = [
+        {
+            "new_xyz": fine[idx],
+            "score": v,
+            "parts": objective_parts(prob.terms(np.concatenate([fixed, fine[idx]])).sum(axis=2)),
+        }
+        for idx, v in [(best, score), *runners][: req.alternatives]
+    ]
+    after = alternatives[0]["parts"]
     orig_sums = prob.terms(existing).sum(axis=2)
     return Placement(
         fixed_xyz=fixed,
@@ -126,9 +149,11 @@ def place(loaded: LoadedScenario, req: PlacementRequest) -> Placement:
         height_m=height,
         greedy_score=g_score,
         score=score,
+        best_score=score,
         original_score=float(score_fn(req.objective, orig_sums)),
         original=objective_parts(orig_sums),
         after=after,
         evaluations=prob.evaluations,
         route_xy=route,
+        alternatives=alternatives,
     )
