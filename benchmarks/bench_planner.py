@@ -105,7 +105,7 @@ def bench_place(path: Path) -> None:
     from forktrack.commands.place import place_to_file
 
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         place_to_file(
             str(path),
             Path(tmp) / "placed.yaml",
@@ -114,10 +114,11 @@ def bench_place(path: Path) -> None:
             area="floor",
             cell_m=1.0,
             validate_runs=2,
+            select_runs=2,
         )
         print(
-            "place --anchors 24 --mount walls --area floor --cell 1 on the hall: "
-            f"{time.perf_counter() - t0:.1f} s "
+            "place --anchors 24 --mount walls --area floor --cell 1 --validate-runs 2 --select-runs 2 "
+            f"on the hall: {time.perf_counter() - t0:.1f} s wall, {time.process_time() - c0:.1f} s CPU "
             "(target <= 120 s)"
         )
 
