@@ -681,7 +681,7 @@ def place_cmd(
     )
     if "selection" in rep:
         sel = rep["selection"]
-        maes = ", ".join(f"{r['mae_m']:.3f}" for r in sel["layouts"])
+        maes = ", ".join("nan" if r["mae_m"] is None else f"{r['mae_m']:.3f}" for r in sel["layouts"])
         typer.echo(
             f"selection ({sel['runs']} runs, uwb, seed {sel['seed']}): MAE of the {len(sel['layouts'])} "
             f"best distinct layouts {maes} m; chose rank {sel['chosen_rank']}"

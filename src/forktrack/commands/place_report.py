@@ -104,5 +104,6 @@ def _selection_lines(sel: dict | None) -> list[str]:
     for r in sel["layouts"]:
         pts = "; ".join(f"({x:.2f}, {y:.2f}, {z:.2f})" for x, y, z in r["new_anchors"])
         mark = " **(chosen)**" if r["rank"] == sel["chosen_rank"] else ""
-        lines.append(f"| {r['rank']}{mark} | {r['objective']:.4f} | {r['mae_m']:.3f} m | {pts} |")
+        mae = "diverged" if r["mae_m"] is None else f"{r['mae_m']:.3f} m"
+        lines.append(f"| {r['rank']}{mark} | {r['objective']:.4f} | {mae} | {pts} |")
     return [*lines, ""]

@@ -8,7 +8,8 @@ differ in MAE. So the optimiser hands over its best layout and up to ``top − 1
 runners-up (:func:`forktrack.planning.optimize.diverse_top`), each is replayed ``runs`` times
 (configuration ``uwb``, the campaign seed tree, seed ``seed``, the scenario's own name so that
 replay r of every layout shares its actuation noise: the comparison is paired), and the layout
-with the lowest mean MAE wins; a tie keeps the better objective.
+with the lowest mean MAE wins; a tie keeps the better objective, and a campaign whose MAE is not
+finite (a diverged filter) never wins.
 
 The selection seed defaults to the scenario's campaign seed + 2: not the validation seed (+1),
 so the validation judges the winner on replays it was not chosen on (no winner's curse), and
@@ -18,6 +19,7 @@ never the campaign seed that reported figures use.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tempfile
 from pathlib import Path
 
@@ -52,16 +54,17 @@ def select_layout(loaded, pl, data_of, runs: int, seed: int):
     for rank, alt in enumerate(pl.alternatives):
         cand = dataclasses.replace(pl, new_xyz=alt["new_xyz"], score=alt["score"], after=alt["parts"])
         summary, _ = campaign_maes(loaded, data_of(cand), runs, seed)
+        mae = float(summary["mae_m"]) if math.isfinite(summary["mae_m"]) else math.inf
         rows.append(
             {
                 "rank": rank,
                 "objective": round(alt["score"], 6),
-                "mae_m": round(summary["mae_m"], 6),
+                "mae_m": round(mae, 6) if math.isfinite(mae) else None,
                 "new_anchors": [[round(float(v), 4) for v in p] for p in alt["new_xyz"]],
             }
         )
-        if best is None or summary["mae_m"] < best[0]:
-            best = (summary["mae_m"], rank, cand)
+        if best is None or mae < best[0]:
+            best = (mae, rank, cand)
     chosen = best[2]
     others = [a for i, a in enumerate(pl.alternatives) if i != best[1]]
     chosen = dataclasses.replace(chosen, alternatives=[pl.alternatives[best[1]], *others])
