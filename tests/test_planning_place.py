@@ -233,3 +233,35 @@ def test_placed_scenario_repoints_a_route_log(tmp_path, scenario_dict, write_sce
     placed = load_scenario(out)  # checks the route, so the log must resolve from the new place
     assert placed.scenario.route.log == "../../site/cmd.csv"
     assert len(placed.scenario.anchors) == 5
+
+
+def test_selection_takes_the_lowest_finite_mae_and_reorders_alternatives(monkeypatch):
+    import dataclasses
+
+    from forktrack.commands import place_select
+    from forktrack.planning.placement import Placement
+
+    alts = [
+        {"new_xyz": np.array([[float(i), 0.0, 3.0]]), "score": 0.1 * (i + 1), "parts": {"i": i}}
+        for i in range(4)
+    ]
+    pl = Placement(
+        fixed_xyz=np.zeros((0, 3)), new_xyz=alts[0]["new_xyz"], candidates=np.zeros((4, 3)), height_m=3.0,
+        greedy_score=0.1, score=0.1, best_score=0.1, original_score=0.5, original={}, after={"i": 0},
+        evaluations=9, route_xy=np.zeros((1, 2)), alternatives=alts,
+    )  # fmt: skip
+    maes = {0.0: 0.30, 1.0: float("nan"), 2.0: 0.20, 3.0: 0.25}  # keyed by the new anchor's x
+    monkeypatch.setattr(
+        place_select, "campaign_maes", lambda loaded, data, runs, seed: ({"mae_m": maes[data["x"]]}, [])
+    )
+    chosen, sel = place_select.select_layout(None, pl, lambda p: {"x": float(p.new_xyz[0, 0])}, 3, 7)
+    assert sel["chosen_rank"] == 2 and [r["mae_m"] for r in sel["layouts"]] == [0.3, None, 0.2, 0.25]
+    assert chosen.new_xyz[0, 0] == 2.0 and chosen.score == pytest.approx(0.3) and chosen.after == {"i": 2}
+    assert [a["parts"]["i"] for a in chosen.alternatives] == [2, 0, 1, 3]
+    assert chosen.best_score == pytest.approx(0.1) and dataclasses.is_dataclass(chosen)
+    maes[1.0] = 0.30  # ranks 0 and 1 tie, the others are worse: the better objective (rank 0) wins
+    maes[2.0] = maes[3.0] = 0.31
+    assert (
+        place_select.select_layout(None, pl, lambda p: {"x": float(p.new_xyz[0, 0])}, 3, 7)[1]["chosen_rank"]
+        == 0
+    )
