@@ -24,6 +24,8 @@ odom_yaw_rate_sigma_radps: 0.02  # σ of the wheel-odometry yaw rate [rad/s]
 # uncomment only to make the filter assume a different geometry ---
 # tag_z_m: 1.5                   # UWB tag height z̄ [m] (eq. 4)
 # flow_lever_arm_m: [0.0, 1.0]   # flow camera, body frame x forward, y left [m]
+# tag_lever_arm_m: [0.0, 0.0]    # UWB tag, body frame [m] (ranges from p + R(θ)ᵀ l)
+# imu_lever_arm_m: [0.0, 0.0]    # IMU, body frame [m] (centripetal −ω² r on the accelerometer)
 
 # --- initial uncertainty (after the first multilateration fix) ---
 init_velocity_sigma_mps: 2.0     # [m/s]
@@ -38,6 +40,15 @@ unknown_anchor: error            # error | skip: a range to an anchor that is no
 # --- common range offset b (only with `locate --estimate-range-bias`) ---
 range_bias_sigma_m: 0.3          # prior σ of b [m]
 range_bias_rw_density: 1.0e-4    # random-walk spectral density of b [m²/s]; 0: constant
+
+# --- IMU biases (docs/imu-bias.md): accelerometer b_ax, b_ay, gyro b_ω, IMU yaw drift δψ ---
+estimate_imu_bias: false         # estimate them (configurations with the IMU)
+init_accel_bias_sigma_mps2: 0.15 # prior σ of b_ax, b_ay [m/s²]
+init_gyro_bias_sigma_radps: 0.005  # prior σ of b_ω [rad/s]
+init_imu_yaw_error_sigma_rad: 0.02 # prior σ of δψ [rad]
+accel_bias_rw_density: 1.0e-6    # random-walk density of b_ax, b_ay [m²/s⁵]
+gyro_bias_rw_density: 1.0e-10    # random-walk density of b_ω [rad²/s³]
+imu_yaw_error_rw_density: 1.0e-9 # white drift density of δψ [rad²/s]
 
 # --- robust UWB strategies (configurations <sensors>+gate|loo|huber|cauchy|cls|nlos; docs/nlos.md) ---
 robust:

@@ -15,7 +15,8 @@ section, or a run's meta.json); the ``locator:`` keys; command-line geometry opt
 
 Vehicle geometry → locator fields (:data:`VEHICLE_TO_LOCATOR`; a target the dataclass does not
 have is not carried): ``tag_height_m`` → ``tag_z_m`` [m]; ``flow_lever_arm_m``, ``tag_lever_arm_m``,
-``imu_lever_arm_m`` → the fields of the same name (body frame x forward, y left [m]).
+``imu_lever_arm_m`` → the fields of the same name (body frame x forward, y left [m]), which the
+flow, range and IMU models use (estimation/models/).
 """
 
 from __future__ import annotations

@@ -70,6 +70,15 @@ _POSITIVE = (
     "init_accel_sigma_mps2",
     "init_yaw_rate_sigma_radps",
     "range_bias_sigma_m",
+    "init_accel_bias_sigma_mps2",
+    "init_gyro_bias_sigma_radps",
+    "init_imu_yaw_error_sigma_rad",
+)
+_NON_NEGATIVE = (
+    "range_bias_rw_density",
+    "accel_bias_rw_density",
+    "gyro_bias_rw_density",
+    "imu_yaw_error_rw_density",
 )
 
 
@@ -103,6 +112,23 @@ class LocatorConfig:
     range_bias_sigma_m: float = 0.3
     #: random-walk spectral density of b [m²/s] (0: a constant offset)
     range_bias_rw_density: float = 1e-4
+    #: body-frame positions [m] (x forward, y left) of the UWB tag and of the IMU relative to the
+    #: state's point (the rotation centre); range and IMU models (models/range.py, imu.py)
+    tag_lever_arm_m: tuple[float, float] = (0.0, 0.0)
+    imu_lever_arm_m: tuple[float, float] = (0.0, 0.0)
+    #: estimate the IMU-bias block (b_ax, b_ay, b_ω, the IMU yaw error δψ; motion.StateLayout) in
+    #: configurations with the IMU; off: the paper's model (biases absorbed by imu_accel_sigma_mps2)
+    estimate_imu_bias: bool = False
+    init_accel_bias_sigma_mps2: float = 0.15  #: prior σ of b_ax, b_ay [m/s²] (Gazebo: |0.1| ± 0.01)
+    init_gyro_bias_sigma_radps: float = 0.005  #: prior σ of b_ω [rad/s] (an uncalibrated MEMS gyro)
+    #: prior σ of the IMU yaw output's error δψ [rad] (its initial alignment; θ is seeded by the
+    #: IMU yaw, so θ's prior σ grows to √(σ_yaw² + this²), correlated with δψ)
+    init_imu_yaw_error_sigma_rad: float = 0.02
+    accel_bias_rw_density: float = 1e-6  #: random-walk density of b_ax, b_ay [m²/s⁵] ((1e-3)²)
+    gyro_bias_rw_density: float = 1e-10  #: random-walk density of b_ω [rad²/s³] ((1e-5)²)
+    #: white drift density of δψ beyond b_ω [rad²/s]: the attitude filter integrating white gyro
+    #: noise, σ_n² Δt = (2e-4 rad/s)² · 0.01 s = 4e-10, with margin
+    imu_yaw_error_rw_density: float = 1e-9
     #: parameters of the robust strategies (docs/nlos.md)
     robust: RobustConfig = field(default_factory=RobustConfig)
 
@@ -113,8 +139,8 @@ class LocatorConfig:
         for name in _POSITIVE:
             if not getattr(self, name) > 0:
                 raise ForktrackError(f"must be > 0, got {getattr(self, name)}", field=name)
-        if not self.range_bias_rw_density >= 0:
-            reason = f"must be >= 0, got {self.range_bias_rw_density}"
-            raise ForktrackError(reason, field="range_bias_rw_density")
+        for name in _NON_NEGATIVE:
+            if not getattr(self, name) >= 0:
+                raise ForktrackError(f"must be >= 0, got {getattr(self, name)}", field=name)
         if self.max_iter < 1:
             raise ForktrackError(f"must be >= 1, got {self.max_iter}", field="max_iter")

@@ -36,11 +36,12 @@ import numpy as np
 
 from forktrack.anchor_ids import as_id_array
 from forktrack.errors import DataError
+from forktrack.estimation.augmented import with_imu_bias
 from forktrack.estimation.config import SENSOR_CONFIGS, LocatorConfig, config_names, parse_config
 from forktrack.estimation.iekf import IekfSettings
 from forktrack.estimation.initialise import InitInfo, InitWindow, initial_state, window_from_rate
 from forktrack.estimation.models import ObsKind, Rows, check_sorted, registry
-from forktrack.estimation.motion import N_STATE, RANGE_BIAS
+from forktrack.estimation.motion import N_STATE, RANGE_BIAS, StateIndex, StateLayout
 from forktrack.estimation.robust import DOWNWEIGHT_LEVEL, LinkEvidence, RangeStatus, robust_params
 from forktrack.estimation.step import Events, FilterSettings, FilterState, MeasTable, Track, run_events
 from forktrack.streams import (
@@ -99,6 +100,9 @@ class Estimate:
     #: estimate_range_bias=True); None otherwise)
     range_bias_m: np.ndarray | None = None
     range_bias_sigma_m: np.ndarray | None = None
+    #: the optional states the run carried and their indices (IMU-bias block:
+    #: forktrack.estimation.augmented.imu_bias_track)
+    layout: StateLayout = field(default_factory=StateLayout)
 
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
@@ -142,6 +146,8 @@ def run_locator(
     state (every range observes ‖p − a‖ + b; prior N(0, ``cfg.range_bias_sigma_m``²), random walk
     of density ``cfg.range_bias_rw_density``), reported per row in ``Estimate.range_bias_m`` and
     its σ; off, the filter has the paper's 8 states and is unchanged bit for bit.
+    ``cfg.estimate_imu_bias`` adds the IMU-bias block in configurations with the IMU
+    (:mod:`forktrack.estimation.augmented`; ``Estimate.layout`` says where it is).
     """
     cfg = cfg or LocatorConfig()
     sensors, strategy = parse_config(config_name)
@@ -169,19 +175,22 @@ def run_locator(
     if init is None:
         return _empty_estimate(counts, len(ranges), sensors)
     b0, x0, P0, t0, fix = init
+    layout = StateLayout(bool(estimate_range_bias), bool(cfg.estimate_imu_bias and "imu" in sensors))
+    seeded = bool(P0[StateIndex.THETA, StateIndex.THETA] < np.pi**2)
     if estimate_range_bias:
         x0, P0 = with_range_bias(x0, P0, cfg.range_bias_sigma_m)
+    x0, P0 = with_imu_bias(x0, P0, cfg, layout, seeded)
     tab, ev, n_range = _tables(uwb, b0, t0, rows, counts, evidence, kept, strategy)
     n_out = ev.code.shape[0] + 1
-    track = _alloc_track(n_out, keep_covariance, x0.shape[0])
+    track = _alloc_track(n_out, keep_covariance, x0.shape[0], layout.range_bias)
     track.state[0], track.cov[0, :3], track.t[0] = x0, P0[:2, :2].reshape(4)[[0, 1, 3]], t0
-    if estimate_range_bias:
+    if layout.range_bias:
         track.cov[0, 3] = P0[RANGE_BIAS, RANGE_BIAS]
     track.code[0], track.it[0], track.conv[0], track.nis[0] = ObsKind.RANGE, 0, True, np.nan
     if keep_covariance:
         track.P_full[0] = P0
-    consts = consts_table(cfg, ["uwb", *rows])
-    fs = filter_settings(cfg)
+    consts = consts_table(cfg, ["uwb", *rows], layout)
+    fs = filter_settings(cfg, layout)
     st = FilterState(x0.copy(), P0.copy(), np.array([t0]), np.zeros(1, np.int64))
     use_cls = strategy is not None and strategy.classifier and evidence is not None
     rp = robust_params(strategy, cfg.robust, use_cls)
@@ -194,7 +203,7 @@ def run_locator(
     status[fix.rows_used] = int(RangeStatus.INIT)
     weight[: bounds[b0 + 1]] = np.nan
     weight[fix.rows_used] = 1.0
-    est = _make_estimate(track, counts, sensors, keep_covariance, fs)
+    est = _make_estimate(track, counts, sensors, keep_covariance, fs, layout)
     est = dataclasses.replace(est, init=fix.info)
     return _with_diagnostics(est, len(ranges), kept, status, weight, track.rej, track.down, strategy)
 
@@ -210,12 +219,17 @@ def with_range_bias(x0: np.ndarray, P0: np.ndarray, sigma_m: float) -> tuple[np.
     return x, P
 
 
-def filter_settings(cfg: LocatorConfig) -> FilterSettings:
-    """Process noise and IEKF stop rule of ``cfg`` (batch and online locators)."""
+def filter_settings(cfg: LocatorConfig, layout: StateLayout | None = None) -> FilterSettings:
+    """Process noise and IEKF stop rule of ``cfg`` (batch and online locators); the optional
+    states' noise as ``layout`` places them (motion.StateLayout.noise: a float without the
+    IMU-bias block)."""
+    layout = layout or StateLayout()
+    q_opt = layout.noise(cfg.range_bias_rw_density, cfg.accel_bias_rw_density,
+                         cfg.gyro_bias_rw_density, cfg.imu_yaw_error_rw_density)  # fmt: skip
     return FilterSettings(
         cfg.jerk_sigma**2,
         float(cfg.yaw_accel_density),
-        float(cfg.range_bias_rw_density),
+        q_opt,
         IekfSettings(int(cfg.max_iter), float(cfg.tol)),
     )
 
@@ -242,13 +256,18 @@ def _with_diagnostics(est: Estimate, n_rows, kept, status, weight, rej, down, st
     )
 
 
-def consts_table(cfg: LocatorConfig, names: list[str]) -> np.ndarray:
-    """(n_models, k) constants of each sensor's model, row = model code (zeros if unused)."""
+def consts_table(cfg: LocatorConfig, names: list[str], layout: StateLayout | None = None) -> np.ndarray:
+    """(n_models, k) constants of each sensor's model, row = model code (zeros if unused): its
+    ``consts(cfg)`` followed by its ``layout_consts(layout)`` (the optional states' indices)."""
     table = registry.model_table()
-    vals = {
-        registry.model_code(registry.sensor(n).model): np.asarray(registry.sensor(n).consts(cfg), float)
-        for n in names
-    }
+    layout = layout or StateLayout()
+    vals = {}
+    for n in names:
+        s = registry.sensor(n)
+        parts = [np.asarray(s.consts(cfg), float).reshape(-1)]
+        if s.layout_consts is not None:
+            parts.append(np.asarray(s.layout_consts(layout), float).reshape(-1))
+        vals[registry.model_code(s.model)] = np.concatenate(parts)
     width = max(1, *(v.shape[0] for v in vals.values()))
     out = np.zeros((len(table.ncols), width))
     for code, v in vals.items():
@@ -383,10 +402,10 @@ def _initialise(anchors_xyz, uwb, yaw, cfg: LocatorConfig, counts, init_window_s
     return None
 
 
-def _alloc_track(n: int, keep_covariance: bool, n_state: int = N_STATE) -> Track:
+def _alloc_track(n: int, keep_covariance: bool, n_state: int = N_STATE, range_bias: bool = False) -> Track:
     return Track(
         np.zeros((n, n_state)),
-        np.zeros((n, 3 if n_state <= RANGE_BIAS else 4)),
+        np.zeros((n, 4 if range_bias else 3)),
         np.zeros(n),
         np.zeros(n, np.int64),
         np.zeros(n, np.int64),
@@ -415,7 +434,9 @@ def _update_counts(
     counts["update_failed"] = int(np.count_nonzero(it[1:] == 0))
 
 
-def _make_estimate(track: Track, counts: dict[str, int], sensors, keep_covariance: bool, fs) -> Estimate:
+def _make_estimate(track: Track, counts: dict[str, int], sensors, keep_covariance: bool, fs,
+                   layout: StateLayout | None = None) -> Estimate:  # fmt: skip
+    layout = layout or StateLayout()
     _update_counts(track.code, track.it, track.conv, sensors, counts)
     s, cov = track.state, track.cov
     return Estimate(
@@ -433,20 +454,25 @@ def _make_estimate(track: Track, counts: dict[str, int], sensors, keep_covarianc
         s,
         counts,
         P=track.P_full if keep_covariance else None,
-        process_noise=None if fs is None else _process_noise(fs, s.shape[1]),
-        **_bias_columns(s, cov, fs),
+        process_noise=None if fs is None else _process_noise(fs, layout),
+        layout=layout,
+        **_bias_columns(s, cov, layout),
     )
 
 
-def _bias_columns(state: np.ndarray, cov: np.ndarray, fs) -> dict:
-    """Estimate fields of the range offset (empty for an 8-state run)."""
-    if state.shape[1] <= RANGE_BIAS:
+def _bias_columns(state: np.ndarray, cov: np.ndarray, layout: StateLayout) -> dict:
+    """Estimate fields of the range offset (empty for a run without it)."""
+    if not layout.range_bias:
         return {}
     return {"range_bias_m": state[:, RANGE_BIAS].copy(), "range_bias_sigma_m": np.sqrt(cov[:, 3])}
 
 
-def _process_noise(fs, n_state: int) -> tuple[float, ...]:
-    return (fs.q_lin, fs.q_ang) if n_state <= RANGE_BIAS else (fs.q_lin, fs.q_ang, fs.q_bias)
+def _process_noise(fs, layout: StateLayout) -> tuple:
+    """(q_lin, q_ang) of the paper's states, then the optional states' noise (a float q_b, or the
+    motion.AugmentedNoise record with the IMU-bias block) when the run has any."""
+    if layout.n == N_STATE:
+        return (fs.q_lin, fs.q_ang)
+    return (fs.q_lin, fs.q_ang, fs.q_bias)
 
 
 def _empty_estimate(counts: dict[str, int], n_rows: int, sensors) -> Estimate:

@@ -30,22 +30,82 @@ exactly over ``dt`` (Bar-Shalom, *Estimation with Applications to Tracking and N
 
 The jitted :func:`predict_inplace` applies F by row/column operations instead of a dense 8×8
 product (F has 5 off-diagonal entries), which keeps the prediction at ~100 flops.
+
+Optional states after the paper's 8 (:class:`StateLayout`, explicit indices, never guessed from
+the length):
+
+- the common range offset b [m] at index :data:`RANGE_BIAS` = 8 (``estimate_range_bias``), a
+  random walk of density q_b [m²/s];
+- the IMU-bias block (``LocatorConfig.estimate_imu_bias``) of :data:`IMU_BIAS_STATES` states at
+  ``imu_base`` = 8, or 9 after b: body-frame accelerometer biases b_ax, b_ay [m/s²], gyro-z bias
+  b_ω [rad/s] and the IMU's yaw error δψ [rad] (its attitude output integrates the biased gyro:
+  ψ = θ + δψ). Dynamics (continuous): ḃ_a = w_a, ḃ_ω = w_ω, δψ̇ = b_ω + w_ψ with white w of
+  densities q_a [m²/s⁵], q_ω [rad²/s³], q_ψ [rad²/s]; discretised exactly over dt::
+
+      F: δψ += dt · b_ω
+      Q_a = q_a dt (each axis),   Q_(b_ω, δψ) = q_ω · [[dt, dt²/2], [dt²/2, dt³/3]] + diag(0, q_ψ dt)
+
+The noise of the optional states reaches the kernel as the ``q_bias`` argument: a float (the range
+offset's q_b at index 8 when the state is longer than 8; the paper's and the range-offset runs) or
+an :data:`AugmentedNoise` record (explicit indices; runs with the IMU-bias block).
 """
 
 from __future__ import annotations
 
 import math
+from collections import namedtuple
+from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
 N_STATE = 8
 #: index of the common range offset b [m], the optional 9th state (run_locator(...,
 #: estimate_range_bias=True)); a run without it has 8 states and never touches index 8
 RANGE_BIAS = 8
-#: largest state length (the paper's 8 + the range offset)
-MAX_STATE = 9
+#: IMU-bias block, offsets from its first index ``imu_base``: accelerometer biases (body x, y)
+#: [m/s²], gyro-z bias [rad/s], the IMU yaw output's error δψ [rad]
+IMU_BIAS_AX, IMU_BIAS_AY, IMU_BIAS_W, IMU_YAW_ERROR = 0, 1, 2, 3
+IMU_BIAS_STATES = 4
+#: largest state length (the paper's 8 + the range offset + the IMU-bias block)
+MAX_STATE = N_STATE + 1 + IMU_BIAS_STATES
+
+#: process noise of the optional states with their explicit indices (−1: absent): range offset
+#: index and q_b [m²/s]; IMU-bias block start and q_a [m²/s⁵], q_ω [rad²/s³], q_ψ [rad²/s]
+AugmentedNoise = namedtuple("AugmentedNoise", "range_index q_range imu_base q_accel q_gyro q_yaw")
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Which optional states a run carries and where (module docstring)."""
+
+    range_bias: bool = False
+    imu_bias: bool = False
+
+    @property
+    def n(self) -> int:
+        """State length."""
+        return N_STATE + int(self.range_bias) + IMU_BIAS_STATES * int(self.imu_bias)
+
+    @property
+    def range_index(self) -> int:
+        """Index of the range offset b, or −1."""
+        return RANGE_BIAS if self.range_bias else -1
+
+    @property
+    def imu_base(self) -> int:
+        """Index of b_ax (the IMU-bias block's first state), or −1."""
+        return N_STATE + int(self.range_bias) if self.imu_bias else -1
+
+    def noise(self, q_range: float, q_accel: float, q_gyro: float, q_yaw: float):
+        """The ``q_bias`` argument of :func:`predict_inplace`: the float q_range without the
+        IMU-bias block (bit-identical to the paper's and the range-offset runs), else the record."""
+        if not self.imu_bias:
+            return float(q_range)
+        return AugmentedNoise(self.range_index, float(q_range), self.imu_base,
+                              float(q_accel), float(q_gyro), float(q_yaw))  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")
@@ -123,8 +183,9 @@ def _add_process_noise(P: np.ndarray, dt: float, q_lin: float, q_ang: float) -> 
 def predict_inplace(
     x: np.ndarray, P: np.ndarray, dt: float, q_lin: float, q_ang: float, q_bias: float
 ) -> None:
-    """x ← F x (θ wrapped), P ← F P Fᵀ + Q, in place, for ``dt`` ≥ 0 seconds. With the range-offset
-    state (length 9) b is a random walk: F_bb = 1, Q_bb = q_bias·dt [m²/s · s]."""
+    """x ← F x (θ wrapped), P ← F P Fᵀ + Q, in place, for ``dt`` ≥ 0 seconds. ``q_bias``: the
+    optional states' noise (module docstring) — a float q_b [m²/s] (the range offset at index 8 of
+    a longer state: F_bb = 1, Q_bb = q_b·dt) or an :data:`AugmentedNoise` record."""
     h = 0.5 * dt * dt
     for p in range(2):
         x[p] += dt * x[p + 2] + h * x[p + 4]
@@ -143,13 +204,87 @@ def predict_inplace(
             P[i, p + 2] += dt * P[i, p + 4]
         P[i, 6] += dt * P[i, 7]
     _add_process_noise(P, dt, q_lin, q_ang)
-    if P.shape[0] > RANGE_BIAS:
-        P[RANGE_BIAS, RANGE_BIAS] += q_bias * dt
+    augmented_predict(x, P, dt, q_bias)
     for i in range(P.shape[0]):
         for j in range(i + 1, P.shape[0]):
             s = 0.5 * (P[i, j] + P[j, i])
             P[i, j] = s
             P[j, i] = s
+
+
+def augmented_predict(x, P, dt, q_bias):
+    """The optional states' part of the prediction, after the paper's 8 states' F P Fᵀ + Q
+    (F is block diagonal, so the blocks are applied one after the other)."""
+
+
+@overload(augmented_predict, jit_options={"cache": True, "error_model": "numpy"})
+def _augmented_predict_impl(x, P, dt, q_bias):
+    if isinstance(q_bias, types.Float):
+
+        def range_only(x, P, dt, q_bias):
+            if P.shape[0] > RANGE_BIAS:
+                P[RANGE_BIAS, RANGE_BIAS] += q_bias * dt
+
+        return range_only
+
+    def with_record(x, P, dt, q_bias):
+        r = q_bias.range_index
+        if r >= 0:
+            P[r, r] += q_bias.q_range * dt
+        b = q_bias.imu_base
+        if b >= 0:
+            imu_bias_predict(x, P, dt, b, q_bias.q_accel, q_bias.q_gyro, q_bias.q_yaw)
+
+    return with_record
+
+
+@njit(cache=True, error_model="numpy")
+def imu_bias_predict(x, P, dt, b, q_accel, q_gyro, q_yaw):
+    """IMU-bias block at ``b``: δψ += dt·b_ω on x and on P's rows and columns, then its Q."""
+    w = b + IMU_BIAS_W
+    e = b + IMU_YAW_ERROR
+    x[e] += dt * x[w]
+    n = P.shape[0]
+    for j in range(n):
+        P[e, j] += dt * P[w, j]
+    for i in range(n):
+        P[i, e] += dt * P[i, w]
+    P[b + IMU_BIAS_AX, b + IMU_BIAS_AX] += q_accel * dt
+    P[b + IMU_BIAS_AY, b + IMU_BIAS_AY] += q_accel * dt
+    P[w, w] += q_gyro * dt
+    P[w, e] += q_gyro * dt * dt / 2.0
+    P[e, w] += q_gyro * dt * dt / 2.0
+    P[e, e] += q_gyro * dt * dt * dt / 3.0 + q_yaw * dt
+
+
+@njit(cache=True, error_model="numpy")
+def transition_rows(M, dt, q_bias):
+    """M ← F M in place (F's row operations only, no noise; the smoother's F P)."""
+    h = 0.5 * dt * dt
+    for j in range(M.shape[1]):
+        for p in range(2):
+            M[p, j] += dt * M[p + 2, j] + h * M[p + 4, j]
+            M[p + 2, j] += dt * M[p + 4, j]
+        M[6, j] += dt * M[7, j]
+    augmented_rows(M, dt, q_bias)
+
+
+def augmented_rows(M, dt, q_bias):
+    """The optional states' rows of F applied to M (identity without the IMU-bias block)."""
+
+
+@overload(augmented_rows, jit_options={"cache": True, "error_model": "numpy"})
+def _augmented_rows_impl(M, dt, q_bias):
+    if isinstance(q_bias, types.Float):
+        return lambda M, dt, q_bias: None
+
+    def with_record(M, dt, q_bias):
+        b = q_bias.imu_base
+        if b >= 0:
+            for j in range(M.shape[1]):
+                M[b + IMU_YAW_ERROR, j] += dt * M[b + IMU_BIAS_W, j]
+
+    return with_record
 
 
 def predict(

@@ -38,6 +38,7 @@ from enum import IntEnum
 import numpy as np
 
 from forktrack.errors import DataError
+from forktrack.estimation.augmented import with_imu_bias
 from forktrack.estimation.config import LocatorConfig, parse_config
 from forktrack.estimation.initialise import InitWindow, initial_state
 from forktrack.estimation.locator import (
@@ -49,7 +50,7 @@ from forktrack.estimation.locator import (
 )
 from forktrack.estimation.models import ObsKind, flow_from_px4, registry
 from forktrack.estimation.models.odom import odom_rows
-from forktrack.estimation.motion import N_STATE, RANGE_BIAS, StateIndex
+from forktrack.estimation.motion import IMU_YAW_ERROR, N_STATE, RANGE_BIAS, StateIndex, StateLayout
 from forktrack.estimation.robust import RangeStatus, robust_params
 from forktrack.estimation.step import (
     FilterState,
@@ -126,9 +127,13 @@ class OnlineLocator:
         self.profile = profile
         self.init_window_s = init_window_s
         self.init_info = None  #: InitInfo of the initial fix
-        self._fs = filter_settings(c)
-        n = N_STATE + 1 if estimate_range_bias else N_STATE
-        self._consts = consts_table(c, [s for s in registry.sensor_names() if s in self.sensors])
+        #: the optional states (motion.StateLayout): range offset, IMU-bias block (cfg.estimate_imu_bias)
+        imu_bias = bool(c.estimate_imu_bias and "imu" in self.sensors)
+        self.layout = StateLayout(bool(estimate_range_bias), imu_bias)
+        self._fs = filter_settings(c, self.layout)
+        n = self.layout.n
+        names = [s for s in registry.sensor_names() if s in self.sensors]
+        self._consts = consts_table(c, names, self.layout)
         self._imu_var = (
             np.array([c.imu_accel_sigma_mps2] * 2 + [c.imu_yaw_sigma_rad, c.imu_gyro_sigma_radps]) ** 2
         )
@@ -289,8 +294,9 @@ class OnlineLocator:
             return Step.SKIPPED
         self.counts["uwb_cycles_before_init"] -= 1
         x0, P0 = initial_state(fix, self.cfg, self._prior_imu_yaw)
-        if self._st.x.shape[0] > N_STATE:
+        if self.layout.range_bias:
             x0, P0 = with_range_bias(x0, P0, self.cfg.range_bias_sigma_m)
+        x0, P0 = with_imu_bias(x0, P0, self.cfg, self.layout, bool(np.isfinite(self._prior_imu_yaw)))
         self._st.x[:], self._st.P[:, :] = x0, P0
         self._st.t[0] = self._t0 = float(t)
         self._st.bad_streak[0] = 0
@@ -300,8 +306,13 @@ class OnlineLocator:
         return Step.INIT
 
     def _seed_yaw(self, yaw: float) -> None:
-        self._st.x[StateIndex.THETA] = yaw
-        self._st.P[StateIndex.THETA, StateIndex.THETA] = self.cfg.imu_yaw_sigma_rad**2
+        th = StateIndex.THETA
+        self._st.x[th] = yaw
+        self._st.P[th, th] = self.cfg.imu_yaw_sigma_rad**2
+        if self.layout.imu_bias:  # θ₀ = ψ₀ − δψ (forktrack.estimation.augmented)
+            e = self.layout.imu_base + IMU_YAW_ERROR
+            self._st.P[th, th] += self._st.P[e, e]
+            self._st.P[th, e] = self._st.P[e, th] = -self._st.P[e, e]
 
     def add_imu(self, t: float, ax_mps2: float, ay_mps2: float, yaw_rad: float, wz_radps: float) -> Step:
         """One IMU row at stamp ``t`` [s] (body frame: specific force x/y, yaw, gyro z)."""
@@ -463,13 +474,13 @@ def run_online(
                 it,
                 conv,
                 nis,
-                loc.P[-1, -1],
+                loc.P[RANGE_BIAS, RANGE_BIAS] if loc.layout.range_bias else np.nan,
             )
             if step == Step.REVISED:
                 rows[-1] = row
             else:
                 rows.append(row)
-    return _estimate(rows, loc.counts)
+    return _estimate(rows, loc.counts, loc.layout)
 
 
 def _feed(loc: OnlineLocator, c: int, b: int, t: float, ranges, bounds, imu, flow, odom, evidence) -> Step:
@@ -499,7 +510,7 @@ def _feed(loc: OnlineLocator, c: int, b: int, t: float, ranges, bounds, imu, flo
     return loc.add_odom(t, odom.speed_mps[b], odom.yaw_rate_radps[b])
 
 
-def _estimate(rows: list[tuple], counts: dict[str, int]) -> Estimate:
+def _estimate(rows: list[tuple], counts: dict[str, int], layout: StateLayout) -> Estimate:
     n = len(rows)
     state = np.array([r[1] for r in rows]).reshape(n, -1) if n else np.zeros((0, N_STATE))
     kinds = (
@@ -527,8 +538,7 @@ def _estimate(rows: list[tuple], counts: dict[str, int]) -> Estimate:
         nis,
         state,
         dict(counts),
-        range_bias_m=state[:, RANGE_BIAS].copy() if state.shape[1] > RANGE_BIAS else None,
-        range_bias_sigma_m=(
-            np.sqrt(np.array([r[9] for r in rows], float)) if state.shape[1] > RANGE_BIAS else None
-        ),
+        range_bias_m=state[:, RANGE_BIAS].copy() if layout.range_bias else None,
+        range_bias_sigma_m=np.sqrt(np.array([r[9] for r in rows], float)) if layout.range_bias else None,
+        layout=layout,
     )

@@ -26,7 +26,7 @@ from numba import njit
 from forktrack.errors import ForktrackError
 from forktrack.estimation.iekf import chol_solve, cholesky
 from forktrack.estimation.locator import Estimate
-from forktrack.estimation.motion import RANGE_BIAS, predict_inplace, wrap_angle
+from forktrack.estimation.motion import RANGE_BIAS, predict_inplace, transition_rows, wrap_angle
 
 
 @njit(cache=True, error_model="numpy")
@@ -55,11 +55,7 @@ def rts_kernel(t, x, P, q_lin, q_ang, q_bias, xs, Ps):
             predict_inplace(xp, Pp, dt, q_lin, q_ang, q_bias)
         # F P_k: apply F to the rows of P_k (predict with zero noise on P_k's columns)
         FP[:, :] = P[k]
-        for j in range(ns):
-            for p in range(2):
-                FP[p, j] += dt * FP[p + 2, j] + 0.5 * dt * dt * FP[p + 4, j]
-                FP[p + 2, j] += dt * FP[p + 4, j]
-            FP[6, j] += dt * FP[7, j]
+        transition_rows(FP, dt, q_bias)
         if not cholesky(Pp, L, ns):
             xs[k] = x[k]
             Ps[k] = P[k]
@@ -114,8 +110,9 @@ def smooth(est: Estimate) -> Estimate:
     xs = np.zeros_like(x)
     Ps = np.zeros_like(P)
     q_lin, q_ang, q_bias = (*est.process_noise, 0.0)[:3]
+    q_bias = q_bias if isinstance(q_bias, tuple) else float(q_bias)  # motion.AugmentedNoise or q_b
     t = np.ascontiguousarray(est.t_s, float)
-    n_bad = rts_kernel(t, x, P, float(q_lin), float(q_ang), float(q_bias), xs, Ps)
+    n_bad = rts_kernel(t, x, P, float(q_lin), float(q_ang), q_bias, xs, Ps)
     counts = dict(est.counts, smoother_not_pd=int(n_bad))
     if est.range_bias_m is not None:
         est = dataclasses.replace(

@@ -4,7 +4,8 @@ Symbols (see :mod:`forktrack.estimation.motion` for x, P): an event of a sensor 
 scalar measurement components ``y`` (m,), their variances (the diagonal of R) and, per component,
 an auxiliary row ``aux`` (m, w) of known quantities (a range's anchor position, a flow row's
 integration time, which odometry component it is); ``consts`` (k,) holds the sensor's constants
-(tag height, lever arms) from the :class:`~forktrack.estimation.locator.LocatorConfig`.
+(tag height, lever arms) from the :class:`~forktrack.estimation.locator.LocatorConfig`, followed
+by the indices of the optional states it reads (:class:`~forktrack.estimation.motion.StateLayout`).
 
 A model is a numba function of the fixed signature :data:`MODEL_SIG`::
 
@@ -144,3 +145,7 @@ class Sensor:
     #: component of its events that is an absolute yaw [rad] seeding θ at initialisation (rows at
     #: or before the start only seed θ); None: rows from the start stamp on are used
     yaw_component: int | None = None
+    #: ``layout_consts(layout) -> (k2,)``: constants that depend on the run's state layout
+    #: (:class:`~forktrack.estimation.motion.StateLayout`: indices of optional states), appended
+    #: after ``consts(cfg)``; None: the model does not read optional states
+    layout_consts: Callable | None = None

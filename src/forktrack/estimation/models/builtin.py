@@ -101,8 +101,20 @@ def _no_consts(cfg) -> np.ndarray:
     return np.zeros(1)
 
 
-UWB = Sensor("uwb", RANGE_MODEL, prepare=None, consts=lambda cfg: np.array([cfg.tag_z_m]), stream="ranges")
-IMU = Sensor("imu", IMU_MODEL, prepare=prepare_imu, consts=_no_consts, stream="imu", yaw_component=2)
+def range_consts(cfg) -> np.ndarray:
+    """(z̄, l_x, l_y) of the range model (models/range.py)."""
+    return np.array([cfg.tag_z_m, *cfg.tag_lever_arm_m], float)
+
+
+def imu_consts(cfg) -> np.ndarray:
+    """(r_x, r_y) of the IMU model (models/imu.py)."""
+    return np.asarray(cfg.imu_lever_arm_m, float).reshape(2)
+
+
+UWB = Sensor("uwb", RANGE_MODEL, prepare=None, consts=range_consts, stream="ranges",
+             layout_consts=lambda layout: np.array([layout.range_index], float))  # fmt: skip
+IMU = Sensor("imu", IMU_MODEL, prepare=prepare_imu, consts=imu_consts, stream="imu", yaw_component=2,
+             layout_consts=lambda layout: np.array([layout.imu_base], float))  # fmt: skip
 FLOW = Sensor(
     "flow",
     FLOW_MODEL,
@@ -118,12 +130,20 @@ assert register_model(LINEAR_MODEL) == ObsKind.LINEAR
 assert register_sensor(ODOM) == ObsKind.ODOM
 
 
-def builtin_aux(code, m, anchors_xyz=None, tag_z_m=1.5, lever_arm_m=(0.0, 1.0), flow_dt_s=0.1, lin_H=None):
-    """(aux (m, w), consts) of a built-in model from its named parameters (Python callers)."""
+def builtin_aux(code, m, anchors_xyz=None, tag_z_m=1.5, lever_arm_m=(0.0, 1.0), flow_dt_s=0.1, lin_H=None,
+                layout=None, tag_lever_arm_m=(0.0, 0.0), imu_lever_arm_m=(0.0, 0.0)):  # fmt: skip
+    """(aux (m, w), consts) of a built-in model from its named parameters (Python callers).
+    ``layout`` (a StateLayout) gives the range and IMU models their explicit constants (lever arm,
+    optional-state indices); None keeps the range model's legacy ``(z̄,)`` and a plain IMU."""
     if code == ObsKind.RANGE:
         if anchors_xyz is None:
             raise ValueError("range model needs anchors_xyz")
-        return np.asarray(anchors_xyz, float).reshape(-1, 3), np.array([float(tag_z_m)])
+        aux = np.asarray(anchors_xyz, float).reshape(-1, 3)
+        if layout is None:
+            return aux, np.array([float(tag_z_m)])
+        return aux, np.array([float(tag_z_m), *map(float, tag_lever_arm_m), layout.range_index], float)
+    if code == ObsKind.IMU and layout is not None:
+        return np.zeros((m, 1)), np.array([*map(float, imu_lever_arm_m), layout.imu_base], float)
     if code == ObsKind.FLOW:
         if not flow_dt_s > 0:
             raise ValueError(f"flow_dt_s must be > 0, got {flow_dt_s}")

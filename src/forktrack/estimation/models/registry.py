@@ -17,7 +17,7 @@ import numpy as np
 from numba import typed
 
 from forktrack.estimation.models.base import MAX_ANGLES, MODEL_FN_TYPE, MeasurementModel, Sensor
-from forktrack.estimation.motion import N_STATE
+from forktrack.estimation.motion import MAX_STATE
 
 #: what the compiled kernels receive: per model code its function, compact H columns, angles
 ModelTable = namedtuple("ModelTable", "fns cols ncols angles nangles")
@@ -75,7 +75,7 @@ def model_table() -> ModelTable:
     if _table[0] is None:
         fns = typed.List.empty_list(MODEL_FN_TYPE)
         n = len(_models)
-        cols = np.zeros((n, N_STATE), np.int64)
+        cols = np.zeros((n, MAX_STATE), np.int64)
         ncols = np.zeros(n, np.int64)
         angles = np.full((n, MAX_ANGLES), -1, np.int64)
         nangles = np.zeros(n, np.int64)
