@@ -29,6 +29,7 @@ from ..errors import DataError, ForktrackError
 from ..estimation import Estimate, LocatorConfig, ObsKind, parse_config, run_locator
 from ..io.log_readers import read_anchors_csv, read_ranges_csv
 from ..io.run_dir import RunInputs, read_run_dir
+from ..locator_config import with_geometry
 from ..metrics import position_errors
 from ..report.floorplan import FloorPlan, floorplan_of
 from ..report.replay_data import Cycles, ReplaySource, Track, cycles_from_ranges
@@ -147,6 +148,8 @@ def _run_locator_as_locate(inputs: RunInputs, config: str) -> Estimate:
     tag_z = meta.get("tag_z_m", 1.5)
     arm = meta.get("flow_lever_arm_m", (0.0, 1.0))
     cfg = LocatorConfig(tag_z_m=float(tag_z), flow_lever_arm_m=(float(arm[0]), float(arm[1])))
+    arms = {k: tuple(float(v) for v in meta[k]) for k in ("tag_lever_arm_m", "imu_lever_arm_m") if k in meta}
+    cfg = with_geometry(cfg, arms)
     name = meta.get("profile")
     ranges = correct_range_bias(inputs.ranges, get_profile(name)) if name else inputs.ranges
     est = run_locator(inputs.anchors, ranges, inputs.imu, inputs.flow, config, cfg)

@@ -189,7 +189,7 @@ def run_locator(
     track.code[0], track.it[0], track.conv[0], track.nis[0] = ObsKind.RANGE, 0, True, np.nan
     if keep_covariance:
         track.P_full[0] = P0
-    consts = consts_table(cfg, ["uwb", *rows], layout)
+    consts = consts_table(model_geometry(cfg, sensors), ["uwb", *rows], layout)
     fs = filter_settings(cfg, layout)
     st = FilterState(x0.copy(), P0.copy(), np.array([t0]), np.zeros(1, np.int64))
     use_cls = strategy is not None and strategy.classifier and evidence is not None
@@ -254,6 +254,15 @@ def _with_diagnostics(est: Estimate, n_rows, kept, status, weight, rej, down, st
     return dataclasses.replace(
         est, range_status=full_status, range_weight=full_weight, rejected=rej, downweighted=down
     )
+
+
+def model_geometry(cfg: LocatorConfig, sensors) -> LocatorConfig:
+    """``cfg`` as the models see it: without a sensor that observes the heading
+    (``Sensor.observes_heading``; e.g. ``uwb`` alone) θ is free and the tag's lever arm cannot be
+    rotated into the world, so the locator tracks the tag itself (lever arm taken as zero)."""
+    if any(registry.sensor(s).observes_heading for s in sensors) or cfg.tag_lever_arm_m == (0.0, 0.0):
+        return cfg
+    return dataclasses.replace(cfg, tag_lever_arm_m=(0.0, 0.0))
 
 
 def consts_table(cfg: LocatorConfig, names: list[str], layout: StateLayout | None = None) -> np.ndarray:

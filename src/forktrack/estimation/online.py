@@ -45,6 +45,7 @@ from forktrack.estimation.locator import (
     Estimate,
     consts_table,
     filter_settings,
+    model_geometry,
     sensor_streams,
     with_range_bias,
 )
@@ -133,7 +134,7 @@ class OnlineLocator:
         self._fs = filter_settings(c, self.layout)
         n = self.layout.n
         names = [s for s in registry.sensor_names() if s in self.sensors]
-        self._consts = consts_table(c, names, self.layout)
+        self._consts = consts_table(model_geometry(c, self.sensors), names, self.layout)
         self._imu_var = (
             np.array([c.imu_accel_sigma_mps2] * 2 + [c.imu_yaw_sigma_rad, c.imu_gyro_sigma_radps]) ** 2
         )

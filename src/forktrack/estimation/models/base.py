@@ -149,3 +149,6 @@ class Sensor:
     #: (:class:`~forktrack.estimation.motion.StateLayout`: indices of optional states), appended
     #: after ``consts(cfg)``; None: the model does not read optional states
     layout_consts: Callable | None = None
+    #: its measurements tie the heading θ to the data (IMU yaw, flow and odometry body-frame
+    #: rates); a configuration without such a sensor cannot rotate the tag's lever arm
+    observes_heading: bool = False

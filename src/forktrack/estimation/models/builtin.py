@@ -114,15 +114,18 @@ def imu_consts(cfg) -> np.ndarray:
 UWB = Sensor("uwb", RANGE_MODEL, prepare=None, consts=range_consts, stream="ranges",
              layout_consts=lambda layout: np.array([layout.range_index], float))  # fmt: skip
 IMU = Sensor("imu", IMU_MODEL, prepare=prepare_imu, consts=imu_consts, stream="imu", yaw_component=2,
-             layout_consts=lambda layout: np.array([layout.imu_base], float))  # fmt: skip
+             layout_consts=lambda layout: np.array([layout.imu_base], float),
+             observes_heading=True)  # fmt: skip
 FLOW = Sensor(
     "flow",
     FLOW_MODEL,
     prepare=prepare_flow,
     consts=lambda cfg: np.asarray(cfg.flow_lever_arm_m, float),
     stream="flow",
+    observes_heading=True,
 )
-ODOM = Sensor("odom", ODOM_MODEL, prepare=prepare_odom, consts=_no_consts, stream="odom")
+ODOM = Sensor("odom", ODOM_MODEL, prepare=prepare_odom, consts=_no_consts, stream="odom",
+              observes_heading=True)  # fmt: skip
 
 for _sensor, _code in ((UWB, ObsKind.RANGE), (IMU, ObsKind.IMU), (FLOW, ObsKind.FLOW)):
     assert register_sensor(_sensor) == _code
