@@ -105,7 +105,9 @@ def test_accelerometer_biases_consistent_over_seeds():
 @pytest.mark.xfail(
     strict=True,
     reason="b_ω and δψ are overconfident: RMS z 2.1 and 3.6 over seeds 14–19 (seed 18: −4.3, −7.9); "
-    "the heading error grows on turns in place, where only the IMU's own yaw and gyro see θ",
+    "θ's error (= −δψ's, the IMU yaw pins θ + δψ) grows during turns; not the flow model's chord "
+    "term ω²Δt/2 (a rigid-body flow model gives RMS 2.0, 3.3) nor jerk_sigma (1.0: 2.3, 3.9); "
+    "with uwb+imu alone the errors are one-signed (RMS 5.6, 7.7): an unmodelled turn effect",
 )
 def test_gyro_bias_and_yaw_drift_consistent_over_seeds():
     z = np.array([final_z(s) for s in SEEDS])
