@@ -37,6 +37,7 @@ from ..campaign import HEADING_SENSORS, SIMULATED_RULE, correct_range_bias, stre
 from ..channel import get_profile
 from ..errors import DataError, ForktrackError
 from ..estimation import SENSOR_CONFIGS, Estimate, LocatorConfig, ObsKind, parse_config, run_locator
+from ..estimation.augmented import IMU_BIAS_NAMES, imu_bias_track
 from ..evaluation import TRUTH_STAMPS, EvaluationResult, Scored, Track, score
 from ..io.atomic import atomic_write_text
 from ..io.run_dir import RUN_FORMAT, RunInputs, read_run_dir, read_streams
@@ -270,6 +271,9 @@ def locate(
             "b_m": float(est.range_bias_m[-1]),
             "sigma_m": float(est.range_bias_sigma_m[-1]),
         }
+    imu_bias = imu_bias_track(est)
+    if imu_bias is not None:  # the last posterior of the IMU-bias block (docs/imu-bias.md)
+        result["imu_bias"] = {name: float(imu_bias[0][-1, k]) for k, name in enumerate(IMU_BIAS_NAMES)}
     smoothed = None
     if smooth:
         from ..estimation.smoother import smooth as rts_smooth
