@@ -105,9 +105,11 @@ def test_accelerometer_biases_consistent_over_seeds():
 @pytest.mark.xfail(
     strict=True,
     reason="b_ω and δψ are overconfident: RMS z 2.1 and 3.6 over seeds 14–19 (seed 18: −4.3, −7.9); "
-    "θ's error (= −δψ's, the IMU yaw pins θ + δψ) grows during turns; not the flow model's chord "
-    "term ω²Δt/2 (a rigid-body flow model gives RMS 2.0, 3.3) nor jerk_sigma (1.0: 2.3, 3.9); "
-    "with uwb+imu alone the errors are one-signed (RMS 5.6, 7.7): an unmodelled turn effect",
+    "θ's error (= −δψ's, the IMU yaw pins θ + δψ) grows during turns. The flow velocity rows carry "
+    "it: with jerk_sigma 3, σ_a 0.1 and flow_velocity_sigma 1.0 the RMS are 1.07, 1.50 (flow yaw "
+    "rate off instead: 2.28, 3.79); the flow chord term ω²Δt/2 alone is not it (rigid-body flow "
+    "model: 2.0, 3.3). uwb+imu is one-signed at the defaults (5.6, 7.7) and consistent with "
+    "jerk_sigma 3, σ_a 0.1 (1.06, 1.58): the acceleration lag of too small a process noise",
 )
 def test_gyro_bias_and_yaw_drift_consistent_over_seeds():
     z = np.array([final_z(s) for s in SEEDS])
