@@ -13,21 +13,35 @@ The update is Gauss-Newton on the MAP cost
 linearises at xᵢ (Hᵢ = H(xᵢ)), Kᵢ = P⁻Hᵢᵀ(HᵢP⁻Hᵢᵀ + R)⁻¹ (eq. 15), direction
 vᵢ = x⁻ − xᵢ + Kᵢ(y − h(xᵢ) − Hᵢ(x⁻ − xᵢ)) (eq. 14) and xᵢ₊₁ = xᵢ + µ vᵢ (eq. 13). µ restarts at 1
 every iteration and is halved (the step re-tried) while Γ does not decrease (at most
-:data:`MAX_HALVINGS` times). The loop stops when Γ's relative decrease is below ``tol``, when no
-halved step decreases Γ (a numerical minimum), or after ``max_iter`` linearisations.
+:data:`MAX_HALVINGS` times). The loop stops when the decrease of Γ that the Gauss-Newton model at xᵢ
+predicts for the full step is below ``tol`` relative to Γ(xᵢ) — the full step is then taken
+without evaluating h there: near the minimum it is the step the line search would accept, and
+the evaluation only confirmed it —, when the line search's relative decrease is below ``tol``,
+when no halved step decreases Γ (a numerical minimum), or after ``max_iter`` linearisations.
 
-Implementation notes:
+Implementation: the information form on the model's columns. A model's h depends only on its
+``k`` state columns ``o`` (its compact H, ``H = Hc E_o``: a range on (x, y), flow on
+(vx, vy, θ, ω)), so with ``P_oo = P⁻[o, o]`` (k×k), ``P_xo = P⁻[:, o]`` (n×k) and the diagonal R:
 
-- every iterate is kept as ``xᵢ = x⁻ + P⁻ gᵢ``. Then ``vᵢ = P⁻(Hᵢᵀwᵢ − gᵢ)`` with
-  ``wᵢ = Sᵢ⁻¹(y − h(xᵢ) + HᵢP⁻gᵢ)``, ``g ← (1 − µ) g + µ Hᵢᵀwᵢ``, and the prior term of Γ is
-  ``gᵀP⁻g`` — no inverse of P⁻ is ever formed (only Cholesky solves with the m×m S);
+- every iterate is ``xᵢ = x⁻ + P_xo zᵢ`` (z ∈ ℝᵏ; z₀ = 0), and the prior term of Γ is
+  ``zᵀ P_oo z``;
+- with ``J = Hcᵀ R⁻¹ Hc`` (k×k) and ``u = Hcᵀ R⁻¹ (y − h(xᵢ))`` (sums over the m components), the
+  push-through identity ``Hcᵀ S⁻¹ = (I + J P_oo)⁻¹ Hcᵀ R⁻¹`` turns eq. 14 into the target
+  ``z* = (I + J P_oo)⁻¹ (u + J P_oo zᵢ)`` and the line search into ``z ← (1 − µ) z + µ z*`` —
+  one k×k LU solve per linearisation instead of the m×m innovation factor, so the cost is
+  O(m k²) + O(k³) and grows linearly with the number of ranges;
+- NIS at the prior (Woodbury): ``νᵀS⁻¹ν = νᵀR⁻¹ν − u₀ᵀ P_oo (I + J₀ P_oo)⁻¹ u₀``;
+- the posterior covariance uses the last linearisation (the one the accepted step was computed
+  from): ``P = P⁻ − P_xo N P_xoᵀ`` with ``N = Hcᵀ S⁻¹ Hc = (I + J P_oo)⁻¹ J`` (symmetric, k×k),
+  i.e. ``(I − KH) P⁻`` with the optimal gain of that linearisation — equal to the Joseph form
+  there; with ``max_iter=1`` the result is exactly the EKF. The o-block of the result is
+  ``(P_oo⁻¹ + J)⁻¹`` and stays positive definite to rounding (ε‖P_oo‖‖J‖ relative);
 - the iterates are not wrapped (h uses only cos/sin of θ, and x − x⁻ stays the true step);
   the final θ is wrapped to (−π, π]; residuals of angle measurements are wrapped;
-- the covariance uses the last linearisation (the one the accepted step was computed from) in
-  Joseph form, ``P = (I − KH)P⁻(I − KH)ᵀ + KRKᵀ``, evaluated as ``A = P⁻ − K(HP⁻)``,
-  ``P = A − (AHᵀ)Kᵀ + K R Kᵀ``; with ``max_iter=1`` the result is exactly the EKF;
-- ``iterations`` counts linearisations; a linear h therefore reports 2 (the second one confirms
-  that Γ no longer decreases) although the first step already lands on the solution;
+- ``iterations`` counts linearisations; a linear h therefore reports 2 (the second one predicts
+  no further decrease) although the first step already lands on the solution; a converged
+  update evaluates h twice (at x⁻ and at x₁), the stop test needing only the second
+  linearisation's J (predicted decrease ``dᵀ P_oo (I + J P_oo) d``, d = z* − z);
 - the kernel is generic: the model is a :class:`Model` record (its compiled evaluate function
   from the registry, compact H columns, angle components, constants) and the measurement a
   :class:`Measurement` record (y, variances, aux rows, m) — no per-sensor code here;
@@ -37,13 +51,13 @@ Implementation notes:
 
 from __future__ import annotations
 
-import math
 from collections import namedtuple
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
+from forktrack.estimation.linalg import copy_matrix, copy_vector, lu_factor, lu_solve
 from forktrack.estimation.motion import wrap_angle
 
 #: largest number of step halvings per iteration (µ ≥ 2⁻¹²).
@@ -56,8 +70,11 @@ Model = namedtuple("Model", "fn cols nc angles nangles consts")
 Measurement = namedtuple("Measurement", "y var aux m")
 #: IEKF stopping rule: at most max_iter linearisations, relative decrease of Γ below tol
 IekfSettings = namedtuple("IekfSettings", "max_iter tol")
-#: work arrays of the update (rows up to max_m)
-Work = namedtuple("Work", "h H hn Hn HP S L w g gn xc xn htw K A B")
+#: work arrays of the update: h, compact H (rows up to max_m) at the iterate and the trial point;
+#: z, z_trial, z* (k); x at the iterate and the trial point (n); the prior blocks P_oo, P_xo; the
+#: information J, u (with 1/r and R⁻¹(y − h) per component: iv, e); the LU factors A of
+#: I + J P_oo and its pivots; N, P_xo N
+Work = namedtuple("Work", "h H hn Hn iv e z zn zs xc xn Poo Pxo J u A piv N PN")
 
 
 @dataclass(frozen=True)
@@ -81,18 +98,21 @@ def make_work(max_m, n):
         np.zeros((max_m, n)),
         np.zeros(max_m),
         np.zeros((max_m, n)),
-        np.zeros((max_m, n)),
-        np.zeros((max_m, max_m)),
-        np.zeros((max_m, max_m)),
+        np.zeros(max_m),
         np.zeros(max_m),
         np.zeros(n),
         np.zeros(n),
         np.zeros(n),
         np.zeros(n),
         np.zeros(n),
-        np.zeros((n, max_m)),
         np.zeros((n, n)),
-        np.zeros((n, max_m)),
+        np.zeros((n, n)),
+        np.zeros((n, n)),
+        np.zeros(n),
+        np.zeros((n, n)),
+        np.zeros(n, np.int64),
+        np.zeros((n, n)),
+        np.zeros((n, n)),
     )
 
 
@@ -149,123 +169,99 @@ def residual(mdl, j, v):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def cholesky(S, L, m):
-    """Lower Cholesky factor of the leading m×m block of S into L; False if not positive definite."""
+def prior_blocks(P, cols, nc, Poo, Pxo):
+    """P_oo = P[o, o] (nc×nc) and P_xo = P[:, o] (n×nc) for the columns o = ``cols[:nc]``."""
+    for a in range(nc):
+        ca = cols[a]
+        for i in range(P.shape[0]):
+            Pxo[i, a] = P[i, ca]
+        for b in range(nc):
+            Poo[a, b] = P[ca, cols[b]]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def information(mdl, y, h, H, r_var, m, iv, e, J, u):
+    """J = Hcᵀ R⁻¹ Hc and u = Hcᵀ R⁻¹ (y − h) (angle residuals wrapped) on the model's columns
+    (scalar accumulation over the m components; iv, e receive 1/r and R⁻¹(y − h))."""
+    nc = mdl.nc
     for j in range(m):
-        d = S[j, j]
-        for k in range(j):
-            d -= L[j, k] * L[j, k]
-        if not d > 0.0:
-            return False
-        d = math.sqrt(d)
-        L[j, j] = d
-        for i in range(j + 1, m):
-            s = S[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            L[i, j] = s / d
+        w = 1.0 / r_var[j]
+        iv[j] = w
+        e[j] = residual(mdl, j, y[j] - h[j]) * w
+    for a in range(nc):
+        s = 0.0
+        for j in range(m):
+            s += H[j, a] * e[j]
+        u[a] = s
+        for b in range(a + 1):
+            s = 0.0
+            for j in range(m):
+                s += H[j, a] * H[j, b] * iv[j]
+            J[a, b] = s
+            J[b, a] = s
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def gauss_newton_target(nc, J, Poo, u, z, A, piv, zs):
+    """z* = (I + J P_oo)⁻¹ (u + J P_oo z) into ``zs``; A holds the LU factors of I + J P_oo
+    afterwards. False if I + J P_oo is singular (a corrupt P⁻)."""
+    for a in range(nc):
+        for b in range(nc):
+            s = 0.0
+            for c in range(nc):
+                s += J[a, c] * Poo[c, b]
+            A[a, b] = s
+    for a in range(nc):
+        s = u[a]
+        for b in range(nc):
+            s += A[a, b] * z[b]
+        zs[a] = s
+        A[a, a] += 1.0
+    if not lu_factor(A, piv, nc):
+        return False
+    lu_solve(A, piv, nc, zs)
     return True
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def chol_solve(L, m, b, out):
-    """out = (L Lᵀ)⁻¹ b (forward then back substitution); ``out`` may alias ``b``."""
-    for i in range(m):
-        s = b[i]
-        for k in range(i):
-            s -= L[i, k] * out[k]
-        out[i] = s / L[i, i]
-    for i in range(m - 1, -1, -1):
-        s = out[i]
-        for k in range(i + 1, m):
-            s -= L[k, i] * out[k]
-        out[i] = s / L[i, i]
+def linearise(mdl, y, h, H, r_var, m, z, iv, e, J, u, Poo, A, piv, zs):
+    """Linearise at the iterate (h, H there): J, u (:func:`information`) and the target z* of
+    :func:`gauss_newton_target` into ``zs``. False if the prior is corrupt."""
+    information(mdl, y, h, H, r_var, m, iv, e, J, u)
+    return gauss_newton_target(mdl.nc, J, Poo, u, z, A, piv, zs)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def innovation_cov(H, cols, nc, P, r_var, m, HP, S):
-    """HP = H P (m×8) and S = HP Hᵀ + R (m×m), H compact on the columns ``cols[:nc]``."""
-    for j in range(m):
-        for k in range(P.shape[0]):
-            HP[j, k] = 0.0
-        for c in range(nc):
-            hjc = H[j, c]
-            q = cols[c]
-            for k in range(P.shape[0]):
-                HP[j, k] += hjc * P[q, k]
-    for j in range(m):
-        for i in range(j + 1):
-            s = 0.0
-            for c in range(nc):
-                s += HP[j, cols[c]] * H[i, c]
-            S[j, i] = s
-            S[i, j] = s
-        S[j, j] += r_var[j]
+def prior_nis(gam0, nc, u, Poo, zs):
+    """νᵀS⁻¹ν = Γ(x⁻) − u₀ᵀ P_oo z*₁ (Woodbury, module docstring) from the first linearisation."""
+    s = 0.0
+    for a in range(nc):
+        t = 0.0
+        for b in range(nc):
+            t += Poo[a, b] * zs[b]
+        s += u[a] * t
+    return gam0 - s
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def map_cost(mdl, y, h, r_var, m, g, xn, xp):
-    """Γ = Σ (y − h)²/r + gᵀ(x − x⁻), where x − x⁻ = P⁻ g."""
+def map_cost(mdl, y, h, r_var, m, z, xn, xp):
+    """Γ = Σ (y − h)²/r + zᵀ(x − x⁻)_o, where (x − x⁻)_o = P_oo z."""
     c = 0.0
     for j in range(m):
         e = residual(mdl, j, y[j] - h[j])
         c += e * e / r_var[j]
-    for k in range(xp.shape[0]):
-        c += g[k] * (xn[k] - xp[k])
+    for a in range(mdl.nc):
+        q = mdl.cols[a]
+        c += z[a] * (xn[q] - xp[q])
     return c
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def joseph_update(P, H, cols, nc, HP, L, r_var, m, K, A, B, P_out):
-    """P_out = (I − KH)P(I − KH)ᵀ + K R Kᵀ with K = (S⁻¹ HP)ᵀ from the factor L of S."""
-    n = P.shape[0]
-    for k in range(n):
-        for j in range(m):
-            K[k, j] = HP[j, k]
-        chol_solve(L, m, K[k], K[k])
-    for i in range(n):
-        for k in range(n):
-            s = P[i, k]
-            for j in range(m):
-                s -= K[i, j] * HP[j, k]
-            A[i, k] = s
-    for i in range(n):
-        for j in range(m):
-            s = 0.0
-            for c in range(nc):
-                s += A[i, cols[c]] * H[j, c]
-            B[i, j] = s
-    for i in range(n):
-        for k in range(i + 1):
-            s = A[i, k]
-            for j in range(m):
-                s += K[k, j] * (K[i, j] * r_var[j] - B[i, j])
-            P_out[i, k] = s
-    for i in range(n):
-        for k in range(i + 1, n):
-            P_out[i, k] = P_out[k, i]
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def linearise(mdl, y, h, H, P, r_var, m, g, HP, S, L, w):
-    """Linearise at the current iterate: HP, S, L, w = S⁻¹(y − h + HP g). False if S is not PD."""
-    innovation_cov(H, mdl.cols, mdl.nc, P, r_var, m, HP, S)
-    if not cholesky(S, L, m):
-        return False
-    for j in range(m):
-        s = residual(mdl, j, y[j] - h[j])
-        for k in range(P.shape[0]):
-            s += HP[j, k] * g[k]
-        w[j] = s
-    chol_solve(L, m, w, w)
-    return True
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def start_iterate(mdl, xp, y, r_var, m, h, g, xc, nu_out):
-    """Iterate 0 = the prior (g = 0); ν = y − h(x⁻) into nu_out; returns Γ(x⁻)."""
+def start_iterate(mdl, xp, y, r_var, m, h, z, xc, nu_out):
+    """Iterate 0 = the prior (z = 0); ν = y − h(x⁻) into nu_out; returns Γ(x⁻)."""
+    for a in range(z.shape[0]):
+        z[a] = 0.0
     for k in range(xp.shape[0]):
-        g[k] = 0.0
         xc[k] = xp[k]
     gam = 0.0
     for j in range(m):
@@ -275,21 +271,22 @@ def start_iterate(mdl, xp, y, r_var, m, h, g, xc, nu_out):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def line_search(mdl, y, aux, xp, P, r_var, m, g, htw, gam, tol, gn, xn, hn, Hn):
-    """Try g ← (1 − µ)g + µHᵀw for µ = 1, ½, ¼, … until Γ decreases; returns (accepted, Γ_new).
+def line_search(mdl, y, aux, xp, Pxo, r_var, m, z, zs, gam, tol, zn, xn, hn, Hn):
+    """Try z ← (1 − µ)z + µz* for µ = 1, ½, ¼, … until Γ decreases; returns (accepted, Γ_new).
     A change of Γ within ``tol`` relative (either sign) ends the search; it is accepted if ≤."""
+    nc = mdl.nc
     mu = 1.0
     gam_n = gam
     for _ in range(MAX_HALVINGS + 1):
-        for k in range(xp.shape[0]):
-            gn[k] = (1.0 - mu) * g[k] + mu * htw[k]
+        for a in range(nc):
+            zn[a] = (1.0 - mu) * z[a] + mu * zs[a]
         for k in range(xp.shape[0]):
             s = xp[k]
-            for q in range(xp.shape[0]):
-                s += P[k, q] * gn[q]
+            for a in range(nc):
+                s += Pxo[k, a] * zn[a]
             xn[k] = s
         mdl.fn(xn, m, aux, mdl.consts, hn, Hn)
-        gam_n = map_cost(mdl, y, hn, r_var, m, gn, xn, xp)
+        gam_n = map_cost(mdl, y, hn, r_var, m, zn, xn, xp)
         if gam_n < gam or gam_n - gam <= tol * gam:
             return gam_n <= gam, gam_n
         mu *= 0.5
@@ -297,65 +294,144 @@ def line_search(mdl, y, aux, xp, P, r_var, m, g, htw, gam, tol, gn, xn, hn, Hn):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def ht_w(H, cols, nc, w, m, out):
-    """out = Hᵀ w (8,) for the compact H."""
-    for k in range(out.shape[0]):
-        out[k] = 0.0
-    for c in range(nc):
+def predicted_decrease(nc, Poo, J, z, zs, tmp):
+    """Decrease of Γ that the Gauss-Newton model at the iterate predicts for the full step
+    d = z* − z: ``dᵀ P_oo (I + J P_oo) d = dᵀe + eᵀJe`` with e = P_oo d (``tmp`` receives e)."""
+    for a in range(nc):
         s = 0.0
-        for j in range(m):
-            s += H[j, c] * w[j]
-        out[cols[c]] = s
+        for b in range(nc):
+            s += Poo[a, b] * (zs[b] - z[b])
+        tmp[a] = s
+    pred = 0.0
+    for a in range(nc):
+        t = zs[a] - z[a]
+        for b in range(nc):
+            t += J[a, b] * tmp[b]
+        pred += tmp[a] * t
+    return pred
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
+def full_step(nc, xp, Pxo, zs, z, xc):
+    """The iterate becomes the Gauss-Newton target: z ← z*, x = x⁻ + P_xo z* (no line search:
+    taken when the predicted decrease is below the stop tolerance)."""
+    for a in range(nc):
+        z[a] = zs[a]
+    for k in range(xp.shape[0]):
+        s = xp[k]
+        for a in range(nc):
+            s += Pxo[k, a] * zs[a]
+        xc[k] = s
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def accept_trial(nc, m, z, zn, xc, xn, h, hn, H, Hn):
+    """The trial point becomes the iterate: z, x, h and the compact H copied from the trial
+    buffers (copies, not a swap of the arrays: swapping array references inside the loop costs
+    more in reference counting than copying a few numbers)."""
+    for a in range(nc):
+        z[a] = zn[a]
+    for k in range(xc.shape[0]):
+        xc[k] = xn[k]
+    for j in range(m):
+        h[j] = hn[j]
+        for a in range(nc):
+            H[j, a] = Hn[j, a]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def posterior_cov(P, nc, Pxo, J, A, piv, N, PN, P_out):
+    """P_out = P⁻ − P_xo N P_xoᵀ, N = (I + J P_oo)⁻¹ J from the last linearisation's J and LU
+    factors (module docstring)."""
+    n = P.shape[0]
+    # N = A⁻¹ J: the LU solve of lu_solve on all nc columns at once (no row views)
+    for a in range(nc):
+        for b in range(nc):
+            N[a, b] = J[a, b]
+    for j in range(nc):
+        p = piv[j]
+        if p != j:
+            for b in range(nc):
+                t = N[j, b]
+                N[j, b] = N[p, b]
+                N[p, b] = t
+    for i in range(nc):
+        for c in range(i):
+            f = A[i, c]
+            for b in range(nc):
+                N[i, b] -= f * N[c, b]
+    for i in range(nc - 1, -1, -1):
+        for c in range(i + 1, nc):
+            f = A[i, c]
+            for b in range(nc):
+                N[i, b] -= f * N[c, b]
+        inv = 1.0 / A[i, i]
+        for b in range(nc):
+            N[i, b] *= inv
+    for i in range(n):
+        for b in range(nc):
+            s = 0.0
+            for a in range(b):  # N symmetrised on the fly: ½(N_ab + N_ba)
+                s += Pxo[i, a] * (0.5 * (N[a, b] + N[b, a]))
+            s += Pxo[i, b] * N[b, b]
+            for a in range(b + 1, nc):
+                s += Pxo[i, a] * (0.5 * (N[a, b] + N[b, a]))
+            PN[i, b] = s
+    for i in range(n):
+        for k in range(i + 1):
+            s = P[i, k]
+            for b in range(nc):
+                s -= PN[i, b] * Pxo[k, b]
+            P_out[i, k] = s
+            P_out[k, i] = s
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def iekf_kernel(mdl, xp, P, meas, settings, x_out, P_out, nu_out, work):
     """IEKF update of ``(x⁻ = xp, P⁻ = P)`` with ``meas`` (:class:`Measurement`) of model ``mdl``
-    (:class:`Model`) into ``x_out`` (8,), ``P_out`` (8, 8), ``nu_out`` (≥ m,).
+    (:class:`Model`) into ``x_out`` (n,), ``P_out`` (n, n), ``nu_out`` (≥ m,).
 
-    Returns ``(iterations, converged, nis)``; on a non-positive-definite S the prior is returned
-    with ``iterations = 0``.
+    Returns ``(iterations, converged, nis)``; on a corrupt prior (I + J P_oo singular or NaN) the
+    prior is returned with ``iterations = 0``.
     """
     y, r_var, aux, m = meas.y, meas.var, meas.aux, meas.m
     max_iter, tol = settings.max_iter, settings.tol
-    h, H, hn, Hn, g, gn, xc, xn = work.h, work.H, work.hn, work.Hn, work.g, work.gn, work.xc, work.xn
-    cols, nc = mdl.cols, mdl.nc
+    # the records' arrays into locals once (a field read inside the loop costs a reference count)
+    h, H, hn, Hn, iv, e, z, zn, zs, xc, xn, Poo, Pxo, J, u, A, piv, N, PN = work
+    prior_blocks(P, mdl.cols, mdl.nc, Poo, Pxo)
     mdl.fn(xp, m, aux, mdl.consts, h, H)
-    gam = start_iterate(mdl, xp, y, r_var, m, h, g, xc, nu_out)
-    it, converged, nis, last_in_n = 0, False, np.nan, False
+    gam = start_iterate(mdl, xp, y, r_var, m, h, z, xc, nu_out)
+    it, converged, nis = 0, False, np.nan
     while it < max_iter:
-        if not linearise(mdl, y, h, H, P, r_var, m, g, work.HP, work.S, work.L, work.w):
-            it = 0  # S not positive definite (corrupt P): keep the prior
+        if not linearise(mdl, y, h, H, r_var, m, z, iv, e, J, u, Poo, A, piv, zs):
+            it = 0  # corrupt prior: keep it
             break
         it += 1
-        last_in_n = False
         if it == 1:
-            nis = 0.0
-            for j in range(m):
-                nis += nu_out[j] * work.w[j]
+            nis = prior_nis(gam, mdl.nc, u, Poo, zs)
         if gam <= 1e-300:
             converged = True
             break
-        ht_w(H, cols, nc, work.w, m, work.htw)
-        accepted, gam_n = line_search(mdl, y, aux, xp, P, r_var, m, g, work.htw, gam, tol, gn, xn, hn, Hn)
+        if predicted_decrease(mdl.nc, Poo, J, z, zs, zn) <= tol * gam:
+            full_step(mdl.nc, xp, Pxo, zs, z, xc)
+            converged = True
+            break
+        accepted, gam_n = line_search(mdl, y, aux, xp, Pxo, r_var, m, z, zs, gam, tol, zn, xn, hn, Hn)
         if not accepted:
             converged = True
             break
         rel = (gam - gam_n) / gam
-        g, gn, xc, xn, h, hn, H, Hn = gn, g, xn, xc, hn, h, Hn, H
-        last_in_n = True
+        accept_trial(mdl.nc, m, z, zn, xc, xn, h, hn, H, Hn)
         gam = gam_n
         if rel < tol:
             converged = True
             break
     if it == 0:
-        x_out[:] = xp
-        P_out[:, :] = P
+        copy_vector(xp, x_out)
+        copy_matrix(P, P_out)
         return 0, False, nis
-    joseph_update(
-        P, Hn if last_in_n else H, cols, nc, work.HP, work.L, r_var, m, work.K, work.A, work.B, P_out
-    )
-    x_out[:] = xc
+    posterior_cov(P, mdl.nc, Pxo, J, A, piv, N, PN, P_out)
+    copy_vector(xc, x_out)
     x_out[6] = wrap_angle(x_out[6])
     return it, converged, nis
 

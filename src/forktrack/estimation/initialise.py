@@ -8,8 +8,9 @@ distinct anchors:
   ``seq`` (a simultaneous UWB cycle, or one asynchronous range);
 - the window ending at batch b holds the batches with stamps in ``[t_b − W, t_b]``. ``W`` [s] is
   given (``init_window_s``) or taken from the data's per-anchor rate (:func:`window_from_rate`:
-  1.5 × the median over anchors of each anchor's median interval between ranges, so that every
-  anchor ranging at that rate appears at least once despite jitter);
+  1.5 × the median over anchors of each anchor's median interval between ranges over the log's
+  first 20,000 rows, so that every anchor ranging at that rate appears at least once despite
+  jitter);
 - if batch b alone covers ≥ 3 anchors it is used alone (a simultaneous cycle needs no window: the
   paper's simulated runs initialise exactly as before); otherwise the window's rows are used, with
   the **latest** range of each anchor in the window (the one closest to the start stamp; older
@@ -34,6 +35,8 @@ from forktrack.estimation.motion import N_STATE, StateIndex
 
 #: the automatic window is this multiple of the typical per-anchor ranging interval
 WINDOW_RATE_FACTOR = 1.5
+#: rows of the log that :func:`window_from_rate` reads (from its start)
+RATE_ROWS = 20_000
 MIN_ANCHORS = 3
 
 
@@ -63,7 +66,11 @@ class Fix:
 
 
 def window_from_rate(t_s: np.ndarray, anchor_rows: np.ndarray) -> float:
-    """W [s] from the data's per-anchor rate (module docstring); NaN if no anchor repeats."""
+    """W [s] from the data's per-anchor rate (module docstring); NaN if no anchor repeats. Only
+    the first :data:`RATE_ROWS` rows are looked at: the window serves the start of the log, and a
+    median over that many intervals is settled (a long log would otherwise cost a pass over all
+    of its rows)."""
+    t_s, anchor_rows = t_s[:RATE_ROWS], anchor_rows[:RATE_ROWS]
     periods = []
     for a in np.unique(anchor_rows):
         ta = t_s[anchor_rows == a]

@@ -307,16 +307,31 @@ def _tables(uwb, b0, t0, rows: dict[str, Rows], counts, evidence, kept, strategy
 
 
 def _anchor_rows(anchors: Anchors, ranges: RangeStream, cfg: LocatorConfig, counts) -> np.ndarray:
-    """Row of the anchors array for each range row (−1 where the id is unknown and skipped)."""
-    ids, rid = as_id_array(anchors.anchor_id), as_id_array(ranges.anchor_id)
+    """Row of the anchors array for each range row (−1 where the id is unknown and skipped).
+    The range ids are canonicalised once per distinct value (a log has millions of rows but a
+    handful of ids), then mapped back."""
+    raw = np.asarray(ranges.anchor_id)
+    if raw.dtype.kind in "iu" and raw.size:
+        distinct, inverse = np.unique(raw, return_inverse=True)
+        rows = _anchor_rows_of(anchors, as_id_array(distinct), cfg, counts, inverse)
+        return rows[inverse]
+    return _anchor_rows_of(anchors, as_id_array(raw), cfg, counts, None)
+
+
+def _anchor_rows_of(anchors: Anchors, rid: np.ndarray, cfg: LocatorConfig, counts, inverse) -> np.ndarray:
+    """:func:`_anchor_rows` of the ids ``rid`` (canonical); with ``inverse`` they are the distinct
+    ids and ``inverse`` maps the log's rows to them (for the unknown-id count)."""
+    ids = as_id_array(anchors.anchor_id)
     if np.unique(ids).shape[0] != ids.shape[0]:
         raise DataError("duplicate anchor ids", field="anchor_id")
     order = np.argsort(ids, kind="stable")
     pos = np.clip(np.searchsorted(ids[order], rid), 0, max(ids.shape[0] - 1, 0))
-    known = (ids[order][pos] == rid) if ids.shape[0] else np.zeros(len(ranges), bool)
-    counts["ranges_unknown_anchor"] = int(np.count_nonzero(~known))
+    known = (ids[order][pos] == rid) if ids.shape[0] else np.zeros(rid.shape[0], bool)
+    per_row = known if inverse is None else known[inverse]
+    counts["ranges_unknown_anchor"] = int(np.count_nonzero(~per_row))
     if cfg.unknown_anchor == "error" and not np.all(known):
-        bad = str(rid[np.flatnonzero(~known)[0]])
+        first = np.flatnonzero(~per_row)[0]  # the first such row of the log
+        bad = str(rid[first if inverse is None else inverse[first]])
         raise DataError(f"range refers to unknown anchor id {bad}", field="anchor_id")
     return np.where(known, order[pos] if ids.shape[0] else -1, -1).astype(np.int64)
 
@@ -337,23 +352,26 @@ def _prepare_ranges(anchors, ranges, range_sigma_m, cfg, counts):
     if not np.all(sigma[keep] > 0):
         raise DataError("range sigma must be > 0 for every used range", field="range_sigma_m")
     cycle_bounds = batch_bounds(ranges.t_s, ranges.seq)
-    cycle_of_row = np.repeat(np.arange(cycle_bounds.shape[0] - 1), np.diff(cycle_bounds))
     counts["uwb_cycles"] = int(cycle_bounds.shape[0] - 1)
-    vc = cycle_of_row[keep]
-    bounds = batch_bounds(ranges.t_s[keep], vc)
+    t_s = np.asarray(ranges.t_s, dtype=float)
+    if keep.all():  # a clean log: no row dropped, the cycles are the batches
+        bounds, kept, arow, t_kept, r_kept, s_kept = cycle_bounds, np.arange(r.shape[0]), rows, t_s, r, sigma
+    else:
+        cycle_of_row = np.repeat(np.arange(cycle_bounds.shape[0] - 1), np.diff(cycle_bounds))
+        bounds = batch_bounds(t_s[keep], cycle_of_row[keep])
+        kept = np.flatnonzero(keep)
+        arow, t_kept, r_kept, s_kept = rows[kept], t_s[kept], r[kept], sigma[kept]
     counts["uwb_cycles_empty"] = counts["uwb_cycles"] - int(bounds.shape[0] - 1)
-    batch_t = np.ascontiguousarray(ranges.t_s[keep][bounds[1:] - 1], dtype=float)
-    arow = np.ascontiguousarray(rows[keep])
     xyz = np.ascontiguousarray(anchors.positions(), float).reshape(-1, 3)
     return (
-        batch_t,
+        np.ascontiguousarray(t_kept[bounds[1:] - 1]),
         bounds,
-        arow,
-        np.ascontiguousarray(r[keep]),
-        np.ascontiguousarray(sigma[keep] ** 2),
-        ranges.t_s[keep],
+        np.ascontiguousarray(arow),
+        np.ascontiguousarray(r_kept),
+        np.ascontiguousarray(s_kept) ** 2,
+        t_kept,
         np.ascontiguousarray(xyz[arow]),
-    ), np.flatnonzero(keep)
+    ), kept
 
 
 def _initialise(anchors_xyz, uwb, yaw, cfg: LocatorConfig, counts, init_window_s):

@@ -51,14 +51,19 @@ from numba import njit
 from forktrack.errors import ForktrackError
 from forktrack.estimation.iekf import (
     Measurement,
-    ht_w,
-    joseph_update,
+    accept_trial,
+    full_step,
     line_search,
     linearise,
     map_cost,
+    posterior_cov,
+    predicted_decrease,
+    prior_blocks,
+    prior_nis,
     resolve_model,
     start_iterate,
 )
+from forktrack.estimation.linalg import copy_matrix, copy_vector
 from forktrack.estimation.models.builtin import ObsKind
 from forktrack.estimation.motion import wrap_angle
 
@@ -285,19 +290,21 @@ def reweight(mode, kc, y, h, var, m, r_eff, wts):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def robust_cost(mode, kc, y, h, var, m, g, xn, xp):
+def robust_cost(mode, kc, y, h, var, m, z, xn, xp, mdl):
+    """Γ_ρ = Σ 2ρ(e_l) + zᵀ(x − x⁻)_o (the prior term of :func:`~forktrack.estimation.iekf.map_cost`)."""
     c = 0.0
     for j in range(m):
         c += irls_rho2(mode, (y[j] - h[j]) / math.sqrt(var[j]), kc)
-    for k in range(xp.shape[0]):
-        c += g[k] * (xn[k] - xp[k])
+    for a in range(mdl.nc):
+        q = mdl.cols[a]
+        c += z[a] * (xn[q] - xp[q])
     return c
 
 
 @njit(cache=True, error_model="numpy")
 def irls_range_kernel(mdl, xp, P, meas, settings, mode, kc, x_out, P_out, nu_out, w_out, r_eff, work):
     """IEKF update of ranges (``meas``, model ``mdl``) with IRLS weights (IRLS_HUBER, IRLS_CAUCHY,
-    or IRLS_NONE: plain).
+    or IRLS_NONE: plain), in the information form of :mod:`forktrack.estimation.iekf`.
 
     Returns ``(iterations, converged, nis, cost)``: NIS at the prior with the nominal variances,
     ``cost`` the final Γ (plain) or Γ_ρ (IRLS). ``w_out`` receives the final weights. IRLS_NONE
@@ -306,41 +313,46 @@ def irls_range_kernel(mdl, xp, P, meas, settings, mode, kc, x_out, P_out, nu_out
     range an outlier of the redescending Cauchy loss."""
     y, var, aux, m = meas.y, meas.var, meas.aux, meas.m
     max_iter, tol = settings.max_iter, settings.tol
-    h, H, hn, Hn, g, gn, xc, xn = work.h, work.H, work.hn, work.Hn, work.g, work.gn, work.xc, work.xn
-    cols, nc = mdl.cols, mdl.nc
+    # the records' arrays into locals once (a field read inside the loop costs a reference count)
+    h, H, hn, Hn, iv, e, z, zn, zs, xc, xn, Poo, Pxo, J, u, A, piv, N, PN = work
+    prior_blocks(P, mdl.cols, mdl.nc, Poo, Pxo)
     mdl.fn(xp, m, aux, mdl.consts, h, H)
     for j in range(m):
         r_eff[j] = var[j]
         w_out[j] = 1.0
-    gam = start_iterate(mdl, xp, y, var, m, h, g, xc, nu_out)
+    gam = start_iterate(mdl, xp, y, var, m, h, z, xc, nu_out)
     nis = np.nan
     rob = gam
     # phase 0: the plain IEKF (weights 1) to its minimum; phase 1 (IRLS modes): reweight from there
     phase = 0
-    it, converged, last_in_n = 0, False, False
+    it, converged = 0, False
     while it < max_iter:
-        if not linearise(mdl, y, h, H, P, r_eff, m, g, work.HP, work.S, work.L, work.w):
+        if not linearise(mdl, y, h, H, r_eff, m, z, iv, e, J, u, Poo, A, piv, zs):
             it = 0
             break
         it += 1
-        last_in_n = False
         if it == 1:
-            nis = 0.0
-            for j in range(m):
-                nis += nu_out[j] * work.w[j]
+            nis = prior_nis(gam, mdl.nc, u, Poo, zs)
         done = gam <= 1e-300
+        if not done and phase == 0:
+            pred = predicted_decrease(mdl.nc, Poo, J, z, zs, zn)
+            if pred <= tol * gam:  # the plain IEKF's stop rule: take the full step
+                full_step(mdl.nc, xp, Pxo, zs, z, xc)
+                gam -= pred
+                rob = gam
+                done = True
+                if mode != IRLS_NONE:  # IRLS reweights from h at the least-squares solution
+                    mdl.fn(xc, m, aux, mdl.consts, h, H)
         if not done:
-            ht_w(H, cols, nc, work.w, m, work.htw)
-            accepted, gam_n = line_search(mdl, y, aux, xp, P, r_eff, m, g, work.htw, gam, tol, gn, xn, hn, Hn)
+            accepted, gam_n = line_search(mdl, y, aux, xp, Pxo, r_eff, m, z, zs, gam, tol, zn, xn, hn, Hn)
             if accepted:
-                g, gn, xc, xn, h, hn, H, Hn = gn, g, xn, xc, hn, h, Hn, H
-                last_in_n = True
+                accept_trial(mdl.nc, m, z, zn, xc, xn, h, hn, H, Hn)
                 if phase == 1:
-                    rob_n = robust_cost(mode, kc, y, h, var, m, g, xc, xp)
+                    rob_n = robust_cost(mode, kc, y, h, var, m, z, xc, xp, mdl)
                     rel = (rob - rob_n) / rob if rob > 0.0 else 0.0
                     rob = rob_n
                     reweight(mode, kc, y, h, var, m, r_eff, w_out)
-                    gam = map_cost(mdl, y, h, r_eff, m, g, xc, xp)
+                    gam = map_cost(mdl, y, h, r_eff, m, z, xc, xp)
                 else:
                     rel = (gam - gam_n) / gam
                     gam = gam_n
@@ -352,27 +364,23 @@ def irls_range_kernel(mdl, xp, P, meas, settings, mode, kc, x_out, P_out, nu_out
             if mode != IRLS_NONE and phase == 0:
                 phase = 1  # start IRLS at the least-squares solution (h, H are at xc)
                 reweight(mode, kc, y, h, var, m, r_eff, w_out)
-                gam = map_cost(mdl, y, h, r_eff, m, g, xc, xp)
-                rob = robust_cost(mode, kc, y, h, var, m, g, xc, xp)
+                gam = map_cost(mdl, y, h, r_eff, m, z, xc, xp)
+                rob = robust_cost(mode, kc, y, h, var, m, z, xc, xp, mdl)
                 continue
             converged = True
             break
     if it == 0:
-        x_out[:] = xp
-        P_out[:, :] = P
+        copy_vector(xp, x_out)
+        copy_matrix(P, P_out)
         return 0, False, nis, rob
     if mode != IRLS_NONE:
         # covariance at the final iterate with the final weights (h, H are at xc)
-        if not linearise(mdl, y, h, H, P, r_eff, m, g, work.HP, work.S, work.L, work.w):
-            x_out[:] = xp
-            P_out[:, :] = P
+        if not linearise(mdl, y, h, H, r_eff, m, z, iv, e, J, u, Poo, A, piv, zs):
+            copy_vector(xp, x_out)
+            copy_matrix(P, P_out)
             return 0, False, nis, rob
-        joseph_update(P, H, cols, nc, work.HP, work.L, r_eff, m, work.K, work.A, work.B, P_out)
-    else:
-        joseph_update(
-            P, Hn if last_in_n else H, cols, nc, work.HP, work.L, r_eff, m, work.K, work.A, work.B, P_out
-        )
-    x_out[:] = xc
+    posterior_cov(P, mdl.nc, Pxo, J, A, piv, N, PN, P_out)
+    copy_vector(xc, x_out)
     x_out[6] = wrap_angle(x_out[6])
     return it, converged, nis, rob
 
@@ -452,8 +460,8 @@ def robust_range_update(
             idx[k] = j
             k += 1
     if k == 0:
-        x_out[:] = xp
-        P_out[:, :] = P
+        copy_vector(xp, x_out)
+        copy_matrix(P, P_out)
         return 0, False, np.nan, n_gated
     Pu = P
     if force_open:
@@ -464,7 +472,7 @@ def robust_range_update(
         )
         alpha = res[2] / k if res[2] == res[2] else 1.0
         Pi = sc.Pi
-        Pi[:, :] = P
+        copy_matrix(P, Pi)
         if alpha > 1.0:  # P⁻ ← D P⁻ D, D = diag(√α, √α, 1, …): position σ × √α, correlations kept
             d = math.sqrt(alpha)
             for a in range(P.shape[0]):

@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 from forktrack.errors import ForktrackError
-from forktrack.estimation.iekf import chol_solve, cholesky
+from forktrack.estimation.linalg import chol_solve, cholesky
 from forktrack.estimation.locator import Estimate
 from forktrack.estimation.motion import RANGE_BIAS, predict_inplace, wrap_angle
 

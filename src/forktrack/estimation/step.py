@@ -36,6 +36,7 @@ from forktrack.estimation.iekf import (
     model_functions,
     resolve_with,
 )
+from forktrack.estimation.linalg import copy_matrix, copy_vector
 from forktrack.estimation.models.builtin import ObsKind
 from forktrack.estimation.motion import RANGE_BIAS, predict_inplace
 from forktrack.estimation.robust import DOWNWEIGHT_LEVEL, ST_USED, make_scratch, robust_range_update
@@ -75,7 +76,7 @@ def make_step_buffers(max_m, aux_width, n):
     )
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def event_step(table, fns, consts, code, t_ev, s, m, tab, fs, st, rp, buf):
     """Predict to ``t_ev`` and update with components ``s:s+m`` of ``tab`` (model ``code``;
     ``fns`` = :func:`~forktrack.estimation.iekf.model_functions` of ``table``).
@@ -122,39 +123,57 @@ def event_step(table, fns, consts, code, t_ev, s, m, tab, fs, st, rp, buf):
             st.bad_streak[0] = 0
     else:
         it, conv, nis = iekf_kernel(mdl, x, P, meas, fs.iekf, buf.xo, buf.Po, buf.nu, buf.work)
-    x[:] = buf.xo
-    P[:, :] = buf.Po
+    copy_vector(buf.xo, x)
+    copy_matrix(buf.Po, P)
     return it, conv, nis, nrej, ndown
 
 
 @njit(cache=True, error_model="numpy")
 def run_events(table, consts, ev, tab, fs, st, rp, track, max_m):
-    """The batch loop: :func:`event_step` for every event, output row e + 1 of ``track``."""
+    """The batch loop: :func:`event_step` for every event, output row e + 1 of ``track``.
+
+    The records' arrays are taken into locals once, before the loop: reading an array field of a
+    record inside the loop costs a reference-count increment and decrement per access, which on
+    the ~20 accesses per event was most of a range update's time."""
     buf = make_step_buffers(max_m, tab.aux.shape[1], st.x.shape[0])
     fns = model_functions(table)
     keep_P = track.P_full.shape[0] > 0
-    for e in range(ev.code.shape[0]):
-        c = ev.code[e]
+    codes, stamps, starts, counts = ev.code, ev.t, ev.start, ev.count
+    state, cov, t_out, code_out, it_out, conv_out = (
+        track.state,
+        track.cov,
+        track.t,
+        track.code,
+        track.it,
+        track.conv,
+    )
+    nis_out, rej_out, down_out, P_full = track.nis, track.rej, track.down, track.P_full
+    x, P, t_now = st.x, st.P, st.t
+    with_bias = cov.shape[1] > 3  # the range offset's variance
+    for e in range(codes.shape[0]):
+        c = codes[e]
         it, conv, nis, nrej, ndown = event_step(
-            table, fns, consts, c, ev.t[e], ev.start[e], ev.count[e], tab, fs, st, rp, buf
+            table, fns, consts, c, stamps[e], starts[e], counts[e], tab, fs, st, rp, buf
         )
         r = e + 1
-        x, P = st.x, st.P
-        track.state[r, :] = x
-        track.cov[r, 0] = P[0, 0]
-        track.cov[r, 1] = P[0, 1]
-        track.cov[r, 2] = P[1, 1]
-        if track.cov.shape[1] > 3:  # the range offset's variance
-            track.cov[r, 3] = P[RANGE_BIAS, RANGE_BIAS]
-        track.t[r] = st.t[0]
-        track.code[r] = c
-        track.it[r] = it
-        track.conv[r] = conv
-        track.nis[r] = nis
-        track.rej[r] = nrej
-        track.down[r] = ndown
+        for k in range(x.shape[0]):
+            state[r, k] = x[k]
+        cov[r, 0] = P[0, 0]
+        cov[r, 1] = P[0, 1]
+        cov[r, 2] = P[1, 1]
+        if with_bias:
+            cov[r, 3] = P[RANGE_BIAS, RANGE_BIAS]
+        t_out[r] = t_now[0]
+        code_out[r] = c
+        it_out[r] = it
+        conv_out[r] = conv
+        nis_out[r] = nis
+        rej_out[r] = nrej
+        down_out[r] = ndown
         if keep_P:
-            track.P_full[r, :, :] = P
+            for i in range(x.shape[0]):
+                for k in range(x.shape[0]):
+                    P_full[r, i, k] = P[i, k]
 
 
 @njit(cache=True, error_model="numpy")
