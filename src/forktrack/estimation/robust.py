@@ -15,9 +15,12 @@ Building blocks of a strategy (:class:`RobustStrategy`), applied to each UWB cyc
    ``S_ll = H_l P⁻ H_lᵀ + R_l`` (the single range's own innovation variance at the prior), the range
    is rejected if ``ν_l² / S_ll > χ²₁⁻¹(gate_probability)`` — one degree of freedom per scalar range;
 3. **loo** — leave-one-anchor-out consistency (the GTEC group's 2020 filter): with ≥ ``loo_min_ranges``
-   ranges left, the update is solved with all of them (cost Γ) and without each range l (Γ₋ₗ); the
-   range whose exclusion reduces the minimum cost most is rejected if ``Γ − Γ₋ₗ > χ²₁⁻¹(loo_probability)``
-   (for a linear model Γ − Γ₋ₗ is the squared deletion residual of range l, χ²(1) under the model);
+   ranges left, the update is solved with all of them (x̂, P̂); the range whose exclusion would
+   reduce the minimum cost most is rejected if its reduction exceeds ``χ²₁⁻¹(loo_probability)``.
+   The reduction Γ − Γ₋ₗ is taken in closed form, the deletion statistic
+   ``D_l = ê_l² / (R_l − H_l P̂ H_lᵀ)`` with ê_l = y_l − h_l(x̂) — exact for a linear model and
+   χ²(1) under it; for ranges, whose model is nearly linear over the step of one update, it
+   replaces m re-solves without range l by one pass over the ranges;
 4. **huber** / **cauchy** — M-estimation by iteratively reweighted least squares *inside* the
    Gauss-Newton iterations: at every iterate xᵢ each range's standardised residual
    ``e_l = (y_l − h_l(xᵢ)) / σ_l`` gives a weight ``w_l = ψ(e_l)/e_l`` and the step uses
@@ -302,12 +305,18 @@ def robust_cost(mode, kc, y, h, var, m, z, xn, xp, mdl):
 
 
 @njit(cache=True, error_model="numpy")
-def irls_range_kernel(mdl, xp, P, meas, settings, mode, kc, x_out, P_out, nu_out, w_out, r_eff, work):
+def irls_range_kernel(
+    mdl, xp, P, meas, settings, mode, kc, loo_thr, x_out, P_out, nu_out, w_out, r_eff, work
+):
     """IEKF update of ranges (``meas``, model ``mdl``) with IRLS weights (IRLS_HUBER, IRLS_CAUCHY,
     or IRLS_NONE: plain), in the information form of :mod:`forktrack.estimation.iekf`.
 
-    Returns ``(iterations, converged, nis, cost)``: NIS at the prior with the nominal variances,
-    ``cost`` the final Γ (plain) or Γ_ρ (IRLS). ``w_out`` receives the final weights. IRLS_NONE
+    Returns ``(iterations, converged, nis, cost, loo_out)``: NIS at the prior with the nominal
+    variances, ``cost`` the final Γ (plain) or Γ_ρ (IRLS). ``w_out`` receives the final weights.
+    With ``loo_thr`` > 0 the leave-one-out test runs at the least-squares solution (the end of the
+    plain phase, :func:`deletion_outlier`): if the largest deletion statistic exceeds it, the
+    kernel stops there and returns that range as ``loo_out`` (the caller solves again without
+    it; the other outputs are then not the update's); otherwise ``loo_out`` = −1. IRLS_NONE
     gives exactly :func:`~forktrack.estimation.iekf.iekf_kernel`'s result. IRLS starts from the
     plain (least-squares) solution, not from the prior, so a prior far off does not make every
     range an outlier of the redescending Cauchy loss."""
@@ -341,7 +350,7 @@ def irls_range_kernel(mdl, xp, P, meas, settings, mode, kc, x_out, P_out, nu_out
                 gam -= pred
                 rob = gam
                 done = True
-                if mode != IRLS_NONE:  # IRLS reweights from h at the least-squares solution
+                if mode != IRLS_NONE or loo_thr > 0.0:  # IRLS and LOO need h at the LS solution
                     mdl.fn(xc, m, aux, mdl.consts, h, H)
         if not done:
             accepted, gam_n = line_search(mdl, y, aux, xp, Pxo, r_eff, m, z, zs, gam, tol, zn, xn, hn, Hn)
@@ -361,6 +370,11 @@ def irls_range_kernel(mdl, xp, P, meas, settings, mode, kc, x_out, P_out, nu_out
             else:
                 done = True
         if done:
+            if phase == 0 and loo_thr > 0.0:
+                posterior_cov(P, mdl.nc, Pxo, J, A, piv, N, PN, P_out)  # P̂ of the LS solution
+                loo_l, loo_d = deletion_outlier(mdl, y, var, m, h, H, P_out)
+                if loo_l >= 0 and loo_d > loo_thr:
+                    return it, False, nis, rob, loo_l
             if mode != IRLS_NONE and phase == 0:
                 phase = 1  # start IRLS at the least-squares solution (h, H are at xc)
                 reweight(mode, kc, y, h, var, m, r_eff, w_out)
@@ -372,17 +386,42 @@ def irls_range_kernel(mdl, xp, P, meas, settings, mode, kc, x_out, P_out, nu_out
     if it == 0:
         copy_vector(xp, x_out)
         copy_matrix(P, P_out)
-        return 0, False, nis, rob
+        return 0, False, nis, rob, -1
     if mode != IRLS_NONE:
         # covariance at the final iterate with the final weights (h, H are at xc)
         if not linearise(mdl, y, h, H, r_eff, m, z, iv, e, J, u, Poo, A, piv, zs):
             copy_vector(xp, x_out)
             copy_matrix(P, P_out)
-            return 0, False, nis, rob
+            return 0, False, nis, rob, -1
     posterior_cov(P, mdl.nc, Pxo, J, A, piv, N, PN, P_out)
     copy_vector(xc, x_out)
     x_out[6] = wrap_angle(x_out[6])
-    return it, converged, nis, rob
+    return it, converged, nis, rob, -1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def deletion_outlier(mdl, y, var, m, h, H, P_hat):
+    """The range whose deletion most reduces the minimum cost, and by how much: at the
+    all-ranges solution (x̂, P̂; h, H evaluated there) each range's deletion statistic
+    ``D_l = ê_l² / (R_l − H_l P̂ H_lᵀ)`` (ê_l = y_l − h_l(x̂)) — for a linear model exactly
+    Γ − Γ₋ₗ, χ²(1) under the model. Returns ``(l, D_l)`` of the largest (l = −1 if no range has
+    leverage below 1)."""
+    best, best_l = -1.0, -1
+    for j in range(m):
+        q = 0.0
+        for a in range(mdl.nc):
+            ca = mdl.cols[a]
+            for b in range(mdl.nc):
+                q += H[j, a] * P_hat[ca, mdl.cols[b]] * H[j, b]
+        den = var[j] - q
+        if not den > 1e-12 * var[j]:
+            continue
+        e = y[j] - h[j]
+        d = e * e / den
+        if d > best:
+            best = d
+            best_l = j
+    return best_l, best
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -468,7 +507,7 @@ def robust_range_update(
         # the prior is lost: inflate the position block of P⁻ to the innovations' size; no gate, no IRLS
         sub = gather(idx, k, -1, meas, v_nom, sc)
         res = irls_range_kernel(
-            mdl, xp, P, sub, settings, IRLS_NONE, kc, sc.xs, sc.Ps, sc.nu2, sc.wts, sc.r_eff, work
+            mdl, xp, P, sub, settings, IRLS_NONE, kc, -1.0, sc.xs, sc.Ps, sc.nu2, sc.wts, sc.r_eff, work
         )
         alpha = res[2] / k if res[2] == res[2] else 1.0
         Pi = sc.Pi
@@ -480,35 +519,25 @@ def robust_range_update(
                     Pi[a, b] = P[a, b] * (d if a < 2 else 1.0) * (d if b < 2 else 1.0)
         Pu = Pi
         mode = IRLS_NONE
-    # 3. leave one out
-    if rp.use_loo and k >= rp.loo_min:
+    # 3. + 4. one solve: the least-squares phase, the leave-one-out test at its solution, then
+    # IRLS (unless IRLS_NONE); a range rejected by leave-one-out is dropped and the update solved
+    # again without the test (at most one range per cycle)
+    loo_thr = rp.loo_thr if rp.use_loo else -1.0
+    while True:
         sub = gather(idx, k, -1, meas, v_nom, sc)
-        res = irls_range_kernel(
-            mdl, xp, Pu, sub, settings, IRLS_NONE, kc, sc.xs, sc.Ps, sc.nu2, sc.wts, sc.r_eff, work
-        )
-        if res[0] > 0:
-            full = res[3]
-            best, best_l = -1.0, -1
-            for l_out in range(k):
-                sub = gather(idx, k, l_out, meas, v_nom, sc)
-                r2 = irls_range_kernel(
-                    mdl, xp, Pu, sub, settings, IRLS_NONE, kc, sc.xs, sc.Ps, sc.nu2, sc.wts, sc.r_eff, work
-                )
-                if r2[0] > 0 and full - r2[3] > best:
-                    best = full - r2[3]
-                    best_l = l_out
-            if best_l >= 0 and best > rp.loo_thr:
-                j = idx[best_l]
-                status[j] = ST_LOO
-                weight[j] = 0.0
-                for q in range(best_l, k - 1):
-                    idx[q] = idx[q + 1]
-                k -= 1
-    # 4. final update (IRLS unless IRLS_NONE)
-    sub = gather(idx, k, -1, meas, v_nom, sc)
-    it, conv, nis, _ = irls_range_kernel(
-        mdl, xp, Pu, sub, settings, mode, kc, x_out, P_out, sc.nu2, sc.wts, sc.r_eff, work
-    )
+        it, conv, nis, _, out_l = irls_range_kernel(
+            mdl, xp, Pu, sub, settings, mode, kc, loo_thr if k >= rp.loo_min else -1.0,
+            x_out, P_out, sc.nu2, sc.wts, sc.r_eff, work,
+        )  # fmt: skip
+        if out_l < 0:
+            break
+        j = idx[out_l]
+        status[j] = ST_LOO
+        weight[j] = 0.0
+        for q in range(out_l, k - 1):
+            idx[q] = idx[q + 1]
+        k -= 1
+        loo_thr = -1.0
     for q in range(k):
         j = idx[q]
         weight[j] = var[j] / sc.r_eff[q]
@@ -567,4 +596,7 @@ def irls_range_kernel_coded(
 ):
     """:func:`irls_range_kernel` with the registry's range model (Python callers, tests)."""
     mdl = resolve_model(table, RANGE_CODE, consts, xp.shape[0])
-    return irls_range_kernel(mdl, xp, P, meas, settings, mode, kc, x_out, P_out, nu_out, w_out, r_eff, work)
+    res = irls_range_kernel(
+        mdl, xp, P, meas, settings, mode, kc, -1.0, x_out, P_out, nu_out, w_out, r_eff, work
+    )
+    return res[0], res[1], res[2], res[3]
