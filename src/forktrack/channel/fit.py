@@ -74,6 +74,8 @@ class FitConfig:
     holdout: float = 0.25  #: fraction of each class's groups held out for `validate`
     min_power_dbm: float | None = None  #: override of the data-derived power floor [dBm]
     max_range_m: float | None = None  #: override of the data-derived usable range [m]
+    link_offsets: bool = True  #: two-level model: per-link persistent offset + noise (.link_fit)
+    link_correlation_m: float = 1.0  #: correlation length of the per-link field [m]
 
 
 def _sub_seed(seed: int, *keys: int) -> int:
@@ -130,7 +132,7 @@ def _by_point(x: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     return x[first], counts.astype(float), inv.ravel()
 
 
-def _fit_net(p: dict, seed: int, cfg: FitConfig, x: np.ndarray, t: np.ndarray, groups: np.ndarray) -> Any:
+def fit_net(p: dict, seed: int, cfg: FitConfig, x: np.ndarray, t: np.ndarray, groups: np.ndarray) -> Any:
     """An MLP fitted to targets t (n,) at x (n,): on the per-point means, weighted by counts."""
     from sklearn.exceptions import ConvergenceWarning
 
@@ -155,15 +157,15 @@ def fit_hetero(
     x0, sx = float(np.mean(d)), float(np.std(d)) or 1.0
     y0, sy = float(np.mean(y)), float(np.std(y)) or 1.0
     xs, ys = (d - x0) / sx, (y - y0) / sy
-    f = _fit_net(params["mean"], seed, cfg, xs, ys, groups)
+    f = fit_net(params["mean"], seed, cfg, xs, ys, groups)
     r = np.empty_like(ys)
     if len(np.unique(groups)) >= 2:
         for tr, te in _folds(groups, INNER_FOLDS):
-            fi = _fit_net(params["mean"], seed, cfg, xs[tr], ys[tr], groups[tr])
+            fi = fit_net(params["mean"], seed, cfg, xs[tr], ys[tr], groups[tr])
             r[te] = ys[te] - fi.predict(xs[te, None])
     else:
         r = ys - f.predict(xs[:, None])
-    g = _fit_net(params["log_var"], seed + 1, cfg, xs, np.log(r**2 + _LOG_EPS), groups)
+    g = fit_net(params["log_var"], seed + 1, cfg, xs, np.log(r**2 + _LOG_EPS), groups)
     gx = np.clip(g.predict(xs[:, None]), *LOG_VAR_CLIP)
     gain = float(np.mean(r**2 / np.exp(gx)))
     return {
@@ -399,4 +401,18 @@ def fit_profile(
         name=name, grid_m=grid, min_power_dbm=_power_floor(fitted, cfg), max_range_m=float(max_range),
         interpolation="linear", source="forktrack channel fit: " + ", ".join(sorted(set(train.source))),
         notes=tuple(notes), fp_power_offset_db=fp, extras=extras, **tabs,
+        link_offsets=_link_offsets(train, fits, present, cfg, nlos_hard_geometry),
     )  # fmt: skip
+
+
+def _link_offsets(train: MeasurementTable, fits: dict, present: list[int], cfg: FitConfig, geometry):
+    """The two-level block (:mod:`.link_fit`) of the fitted classes, or None (``cfg.link_offsets``
+    off); NLOS-hard takes the RSS slope over the interaction loss from the traced geometry."""
+    if not cfg.link_offsets:
+        return None
+    from .link_fit import class_link_offsets, link_offset_model
+
+    slope = float((geometry or {}).get("rss_loss_slope_db_per_db", 0.0))
+    models = {CLASS_KEYS[c]: class_link_offsets(train.of_class(c), fits[c], _sub_seed(cfg.seed, 4, c), cfg,
+                                                slope if c == 2 else 0.0) for c in present}  # fmt: skip
+    return link_offset_model(models, cfg.link_correlation_m)

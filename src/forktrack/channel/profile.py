@@ -11,7 +11,9 @@ d_i = i·Δ [m], the mean range offset [m], the range noise σ [m], the RSS mean
 Profiles are stored as versioned YAML (``format: forktrack-channel-profile``, ``version: 1``) that
 round-trips exactly (floats are written with ``repr``). The built-in profiles ``gtec-2020``
 (default) and ``gtec-2019`` are built from the shipped GTEC tables (:mod:`.gtec_tables`) and
-looked up with :func:`forktrack.channel.get_profile`.
+looked up with :func:`forktrack.channel.get_profile`. An optional ``link_offsets`` block
+(:mod:`.link_offsets`) makes the model two-level: a persistent offset per link plus per-ranging
+noise (used by the sensor when it is given the link field's values).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import yaml
 from ..errors import ProfileError
 from ..io.atomic import atomic_write_text
 from ..streams import LINK_CLASS_NAMES, LinkClass
+from .link_offsets import LinkOffsetModel, link_offsets_from_dict, link_offsets_to_dict
 
 FORMAT_TAG = "forktrack-channel-profile"
 FORMAT_VERSION = 1
@@ -165,6 +168,7 @@ class ChannelProfile:
     notes: tuple[str, ...]
     fp_power_offset_db: np.ndarray | None = None
     extras: Mapping[str, Any] = field(default_factory=dict)
+    link_offsets: LinkOffsetModel | None = None  #: two-level model (:mod:`.link_offsets`), optional
 
     def __post_init__(self) -> None:
         def put(k: str, v: Any) -> None:
@@ -197,6 +201,8 @@ class ChannelProfile:
         if not isinstance(self.extras, Mapping):
             raise ProfileError("must be a mapping", field="extras")
         put("extras", _freeze(self.extras, "extras"))
+        if self.link_offsets is not None and not isinstance(self.link_offsets, LinkOffsetModel):
+            raise ProfileError("must be a LinkOffsetModel", field="link_offsets")
         stack = np.stack([getattr(self, k) for k in CURVE_NAMES])  # (4, 3, n)
         stack.setflags(write=False)
         put("_stack", stack)
@@ -263,7 +269,8 @@ class ChannelProfile:
         return hash((self.name, self.grid_m.tobytes(), self._stack.tobytes()))  # type: ignore[attr-defined]
 
 
-_SCALARS = ("name", "min_power_dbm", "max_range_m", "interpolation", "source", "notes", "extras")
+_SCALARS = ("name", "min_power_dbm", "max_range_m", "interpolation", "source", "notes", "extras",
+            "link_offsets")
 
 
 def _finite_float(value: Any, name: str) -> float:
@@ -299,7 +306,7 @@ def profile_to_dict(profile: ChannelProfile) -> dict[str, Any]:
         "grid": {"start_m": 0.0, "step_m": profile.step_m, "count": profile.n_rows},
         "classes": classes,
         "extras": _thaw(profile.extras),
-    }
+    } | ({} if profile.link_offsets is None else {"link_offsets": link_offsets_to_dict(profile.link_offsets)})
 
 
 def save_profile(profile: ChannelProfile, path: str | os.PathLike) -> None:
@@ -328,7 +335,7 @@ def load_profile(path: str | os.PathLike) -> ChannelProfile:
 
 
 _TOP_REQUIRED = ("name", "min_power_dbm", "max_range_m", "interpolation", "grid", "classes")
-_TOP_KEYS = ("format", "version", *_TOP_REQUIRED, "source", "notes", "extras")
+_TOP_KEYS = ("format", "version", *_TOP_REQUIRED, "source", "notes", "extras", "link_offsets")
 
 
 def _check_keys(m: Any, where: str, required: tuple[str, ...], allowed: tuple[str, ...]) -> None:
@@ -413,5 +420,6 @@ def profile_from_dict(doc: Any) -> ChannelProfile:
         source=doc.get("source", "") or "",
         notes=tuple(notes),
         extras=doc.get("extras") or {},
+        link_offsets=None if doc.get("link_offsets") is None else link_offsets_from_dict(doc["link_offsets"]),
         **curves,  # type: ignore[arg-type]
     )

@@ -175,7 +175,8 @@ def class_confusion(
         matrix[c_true, c_sim] += 1
         path, loss = float(tr.path_m[0, 0]), float(tr.loss_db[0, 0])
         links.append({
-            "file_id": fid, "label": LINK_CLASS_NAMES[c_true], "tracer": LINK_CLASS_NAMES[c_sim],
+            "file_id": fid, "anchor_loc": a, "tag_loc": t, "tag_xy": list(plan["tags"][t]),
+            "label": LINK_CLASS_NAMES[c_true], "tracer": LINK_CLASS_NAMES[c_sim],
             "path_kind": PathKind(int(tr.path_kind[0, 0])).name.lower(),
             "distance_m": float(tr.distance_m[0, 0]), "path_m": path if np.isfinite(path) else None,
             "loss_db": loss if np.isfinite(loss) else None,
@@ -189,21 +190,27 @@ def class_confusion(
 
 
 def replica_comparison(
-    root: str | Path, profile, *, seed: int = 0, groups: list[str] | None = None, **trace: Any
-) -> dict[str, Any]:
+    root: str | Path, profile, *, seed: int = 0, groups: list[str] | None = None, conf: dict | None = None,
+    table=None, **trace: Any,
+) -> dict[str, Any]:  # fmt: skip
     """:func:`class_confusion` plus, for every placement with rangings (only those in ``groups``,
     ``"kolakowski:<file_id>"``, when given), as many simulated ranges (tracer class and path,
     ``profile``) as were measured; range errors r − d [m] (d the direct distance) compared per
     data-set label (KS, W₁; links the tracer puts OUT have no simulated ranges). ``trace``: the
-    tracer settings of :func:`class_confusion`. Returns the JSON-ready summary and the per-label
+    tracer settings of :func:`class_confusion` (``conf``, ``table``: its result and the data, when
+    already at hand). A profile with ``link_offsets`` gets one persistent offset per placement from
+    :func:`placement_field` (two-level model). Returns the JSON-ready summary and the per-label
     error samples."""
+    import copy
+
     from ..sensors.uwb import simulate_ranges
     from .datasets import read_kolakowski
     from .validate import compare
 
-    conf = class_confusion(root, **trace)
-    table = read_kolakowski(root)
+    conf = copy.deepcopy(conf) if conf is not None else class_confusion(root, **trace)
+    table = table if table is not None else read_kolakowski(root)
     rng = np.random.default_rng(seed)
+    field = placement_field(profile, conf["links"], seed)
     meas: dict[str, list] = {k: [] for k in LINK_CLASS_NAMES[:3]}
     sim: dict[str, list] = {k: [] for k in LINK_CLASS_NAMES[:3]}
     for link in conf["links"]:
@@ -219,8 +226,10 @@ def replica_comparison(
         c = LINK_CLASS_NAMES.index(link["tracer"])
         if c == 3:
             continue
+        kw = {} if field is None else {"link_z": np.repeat(field[link["file_id"]][:, None, None], n, axis=1),
+                                       "loss_db": np.full((n, 1), link["loss_db"] or 0.0)}  # fmt: skip
         s = simulate_ranges(np.arange(n, dtype=float), np.array([0]), np.full((n, 1), c),
-                            np.full((n, 1), link["path_m"]), profile, rng)  # fmt: skip
+                            np.full((n, 1), link["path_m"]), profile, rng, **kw)  # fmt: skip
         es = s.range_m - link["distance_m"]
         sim[link["label"]].append(es)
         link["simulated_error_mean_m"] = float(es.mean()) if es.size else None
@@ -228,9 +237,25 @@ def replica_comparison(
     cat = {k: (np.concatenate(v) if v else np.empty(0)) for k, v in meas.items()}
     cat_s = {k: (np.concatenate(v) if v else np.empty(0)) for k, v in sim.items()}
     conf["profile"] = profile.name
+    conf["two_level"] = field is not None
     conf["compared_groups"] = "all" if groups is None else sorted(groups)
     conf["range_error_m"] = {k: compare(cat[k], cat_s[k]) for k in cat}
     return conf | {"_samples": (cat, cat_s)}
+
+
+def placement_field(profile, links: list[dict], seed: int) -> dict[int, np.ndarray] | None:
+    """Per file id the (range, RSS) field values of its link (:class:`LinkField` per anchor
+    location, at the tag's position), drawn from a child of ``seed`` (the ranging draws keep
+    ``seed`` itself); None for profiles without ``link_offsets``."""
+    from ..sensors.link_field import LinkField
+
+    model = getattr(profile, "link_offsets", None)
+    if model is None:
+        return None
+    n_anchors = 1 + max(int(k["anchor_loc"]) for k in links)
+    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
+    f = LinkField(rng, n_anchors, model.correlation_m)
+    return {k["file_id"]: f.at(np.array([k["tag_xy"]]), np.array([k["anchor_loc"]]))[:, 0, 0] for k in links}
 
 
 def write_replica_figure(summaries: dict[str, dict[str, Any]], out_dir: Path) -> Path:

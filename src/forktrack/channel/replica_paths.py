@@ -15,6 +15,7 @@ means [dBm] (b ≈ −1 and c ≈ −1 would be free space plus the tracer's int
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +25,7 @@ from ..errors import DataError
 from ..streams import LinkClass
 from .datasets import MeasurementTable
 from .replica import KOLAKOWSKI_PREFIX, class_confusion, replica_comparison
+from .validate import ks_statistic, wasserstein1
 
 #: the tracer settings of the extended model (``scene.max_bounces: 2``, ``scene.diffraction: true``)
 EXTENDED = {"max_bounces": 2, "diffraction": True}
@@ -64,6 +66,21 @@ def with_traced_paths(
             dist[(table.group == g) & (table.link_class == _HARD)] = link["path_m"]
     cols = {k: getattr(table, k) for k in ("range_m", "rss_dbm", "fp_dbm", "link_class", "group", "source")}
     return MeasurementTable(true_dist_m=dist, **cols, provenance=table.provenance), links
+
+
+def net_of_loss(table: MeasurementTable, links: dict[str, dict], slope: float) -> MeasurementTable:
+    """The table with the RSS of every traced-NLOS-hard Kolakowski row reduced by s·ℓ (``slope`` s
+    [dB/dB], ℓ the placement's traced interaction loss [dB]): the RSS curve is then fitted net of
+    the loss and the two-level sensor adds s·ℓ of each link back (:mod:`.link_offsets`)."""
+    shift = np.zeros(len(table))
+    for g in np.unique(table.group[table.link_class == _HARD]):
+        link = links.get(str(g))
+        if link is not None and link["tracer"] == "nlos_hard" and link["loss_db"] is not None:
+            shift[(table.group == g) & (table.link_class == _HARD)] = slope * link["loss_db"]
+    cols = {k: getattr(table, k) for k in ("true_dist_m", "range_m", "link_class", "group", "source")}
+    # first-path power moves with the RSS: FP − RSS (the classifier's feature) is unchanged
+    return MeasurementTable(rss_dbm=table.rss_dbm - shift, fp_dbm=table.fp_dbm - shift, **cols,
+                            provenance=table.provenance)  # fmt: skip
 
 
 def path_kind_summary(table: MeasurementTable, links: dict[str, dict]) -> dict[str, Any]:
@@ -107,20 +124,64 @@ def held_out_groups(profile) -> list[str] | None:
     return groups or None
 
 
-def side_by_side(root: str | Path, profile, extended_profile, *, seed: int, split: str) -> dict[str, Any]:
+def side_by_side(root: str | Path, profile, extended_profile, *, seed: int, split: str,
+                 realisations: int = 0) -> dict[str, Any]:  # fmt: skip
     """The replica for the paper's order 1 (``profile``) and for order 2 + diffraction
     (``extended_profile``, traced with the settings it was fitted with, default :data:`EXTENDED`), on
     the same placements: those ``extended_profile`` held out of its fit
-    (``split="holdout"``, or ``"auto"`` when it lists some), or all (``"all"``)."""
+    (``split="holdout"``, or ``"auto"`` when it lists some), or all (``"all"``). With
+    ``realisations`` R > 0 each order also gets the spread of KS / W₁ over seeds seed … seed+R−1
+    (:func:`over_realisations`)."""
+    from .datasets import read_kolakowski
+
     if split not in ("auto", "holdout", "all"):
         raise DataError(f"must be auto, holdout or all, got {split!r}", field="--split")
     groups = None if split == "all" else held_out_groups(extended_profile)
     if split == "holdout" and groups is None:
         raise DataError("the profile lists no held-out Kolakowski set-ups (fit with --holdout > 0)",
                         field="--profile-extended")  # fmt: skip
-    o1 = replica_comparison(root, profile, seed=seed, groups=groups, **ORDER1)
     geometry = (extended_profile.extras or {}).get("nlos_hard_geometry", {})
-    o2 = replica_comparison(
-        root, extended_profile, seed=seed, groups=groups, **geometry.get("tracer", EXTENDED)
-    )
-    return {"order1": o1, "order2_diffraction": o2, "split": "all" if groups is None else "holdout"}
+    table = read_kolakowski(root)
+    out: dict[str, Any] = {"split": "all" if groups is None else "holdout"}
+    extended = dict(geometry.get("tracer", EXTENDED))
+    for key, prof, trace in (("order1", profile, ORDER1), ("order2_diffraction", extended_profile, extended)):
+        conf = class_confusion(root, **trace)
+        out[key] = replica_comparison(root, prof, seed=seed, groups=groups, conf=conf, table=table, **trace)
+        if realisations > 0:
+            out[key]["realisations"] = over_realisations(root, prof, conf, table, groups, trace,
+                                                         range(seed, seed + realisations))  # fmt: skip
+    return out
+
+
+def over_realisations(root, profile, conf: dict, table, groups, trace: dict, seeds) -> dict[str, Any]:
+    """Per label, over the seeds in ``seeds`` (new ranging noise and, with ``link_offsets``, new
+    per-link offsets): the measured-vs-simulated KS and W₁ (median, 5 / 95 % quantiles, fraction of
+    seeds with KS ≤ 0.30); the same KS between two independent simulations (seed s vs s + 1: what a
+    model that *is* the truth scores on these placements); and the KS of the measured errors
+    against the predictive distribution (the simulations of all seeds pooled). A statistic of one
+    realisation of a few placements is itself random; this is its distribution under the model."""
+    seeds = list(seeds)
+    runs = [replica_comparison(root, profile, seed=s, groups=groups, conf=conf, table=table, **trace)
+            for s in [*seeds, seeds[-1] + 1]]  # fmt: skip
+    meas = runs[0]["_samples"][0]
+    labels: dict[str, Any] = {}
+    for k in meas:
+        sims = [r["_samples"][1][k] for r in runs]
+        if meas[k].size == 0 or any(a.size == 0 for a in sims):
+            continue
+        ks = np.array([ks_statistic(meas[k], a) for a in sims[:-1]])
+        w1 = np.array([wasserstein1(meas[k], a) for a in sims[:-1]])
+        null = np.array([ks_statistic(a, b) for a, b in itertools.pairwise(sims)])
+        labels[k] = {
+            "ks": _quantiles(ks), "wasserstein_m": _quantiles(w1),
+            "ks_at_most_0_30": float(np.mean(ks <= 0.30)),
+            "ks_model_vs_model": _quantiles(null),
+            "ks_predictive": ks_statistic(meas[k], np.concatenate(sims[:-1])),
+            "wasserstein_predictive_m": wasserstein1(meas[k], np.concatenate(sims[:-1])),
+        }  # fmt: skip
+    return {"seeds": [seeds[0], seeds[-1]], "count": len(seeds), "labels": labels}
+
+
+def _quantiles(a: np.ndarray) -> dict[str, float]:
+    return {"median": float(np.median(a)), "p05": float(np.quantile(a, 0.05)),
+            "p95": float(np.quantile(a, 0.95))}  # fmt: skip

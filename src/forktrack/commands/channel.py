@@ -38,7 +38,7 @@ def fit_to_file(data: Sequence[str | Path], out: Path, cfg, *, name: str | None 
     held = np.isin(table.group, held_groups)
     geometry = None
     if cfg.nlos_hard_offset == "path":
-        table, geometry = _traced_nlos_hard(table, data, held, cfg.path_rule)
+        table, geometry = _traced_nlos_hard(table, data, held, cfg.path_rule, cfg.link_offsets)
     profile = fitmod.fit_profile(
         table.select(~held), cfg, name=name or out.stem, held=table.select(held), held_groups=held_groups,
         progress=progress, nlos_hard_geometry=geometry,
@@ -58,10 +58,18 @@ def fit_to_file(data: Sequence[str | Path], out: Path, cfg, *, name: str | None 
     return report
 
 
-def _traced_nlos_hard(table, data, held: np.ndarray, path_rule: str):
+def _traced_nlos_hard(table, data, held: np.ndarray, path_rule: str, with_loss: bool = False):
     """NLOS-hard distances → traced path lengths of the Kolakowski replica (order 2 + diffraction),
-    and the geometry summary (per path kind, on the training rows) stored in the profile."""
-    from ..channel.replica_paths import EXTENDED, kolakowski_root, path_kind_summary, with_traced_paths
+    and the geometry summary (per path kind, on the training rows) stored in the profile. With
+    ``with_loss`` (the two-level model) the NLOS-hard RSS is fitted net of s·ℓ, s the training
+    placements' RSS slope over the interaction loss ℓ (the sensor adds s·ℓ back)."""
+    from ..channel.replica_paths import (
+        EXTENDED,
+        kolakowski_root,
+        net_of_loss,
+        path_kind_summary,
+        with_traced_paths,
+    )
     from ..scene.tracer import PATH_RULES
 
     if path_rule not in PATH_RULES:
@@ -69,7 +77,12 @@ def _traced_nlos_hard(table, data, held: np.ndarray, path_rule: str):
     trace = {**EXTENDED, "path_rule": path_rule}
     traced, links = with_traced_paths(table, kolakowski_root(list(data)), trace)
     summary = path_kind_summary(traced.select(~held), links)
-    return traced, {"scene": "kolakowski-2018-apartment replica", "tracer": trace, **summary}
+    geometry = {"scene": "kolakowski-2018-apartment replica", "tracer": trace, **summary}
+    if with_loss and summary["rss_model"] is not None:
+        slope = summary["rss_model"]["c_per_db_of_interaction"]
+        traced = net_of_loss(traced, links, slope)
+        geometry["rss_loss_slope_db_per_db"] = slope
+    return traced, geometry
 
 
 def fit_with_progress(data, out: Path, cfg, **kw) -> dict[str, Any]:

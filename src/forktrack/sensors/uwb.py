@@ -19,6 +19,13 @@ The profile is duck-typed (``forktrack.channel.ChannelProfile`` or a test fake):
 First-path power (:func:`simulate_first_path`, issue 6) is drawn separately, from its own
 generator, so adding it changed none of the range / RSS draws.
 
+Two-level model (profiles with ``link_offsets``, :mod:`forktrack.channel.link_offsets`, and a
+caller that passes ``link_z``, the per-link persistent field values of
+:class:`~forktrack.sensors.link_field.LinkField`): for the classes the model covers, σ_c(L')·z_r
+becomes b_c(Φ(z_link)) + σ_w,c·z_r and the RSS gets s_c·ℓ + β_c(Φ(z_link,P)) added, with ℓ the
+traced interaction loss (``loss_db``, 0 when not given) — a persistent offset per link plus
+per-ranging noise. Without ``link_z`` (or without the block) every ranging is drawn independently.
+
 Reproducibility: the two standard normals (z_r, z_p) are drawn for all N×M links in one call,
 whatever the classes are, so cutting or adding a link never shifts another link's draws.
 """
@@ -54,7 +61,30 @@ def _check_shapes(t_cycle_s, anchor_ids, link_class, path_m) -> tuple[int, int]:
     return n, m
 
 
-def _draw_links(profile, lc: np.ndarray, path_m: np.ndarray, rng: np.random.Generator):
+def _two_level(model, lc: np.ndarray, link_z: np.ndarray, loss_db: np.ndarray | None, z: np.ndarray,
+               spread: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The per-link offset + per-ranging noise of the classes ``model`` covers; ``spread`` (range,
+    RSS) holds the independent-draw terms σ·z, replaced where the model applies."""
+    from scipy.special import ndtr
+
+    from ..channel.link_offsets import quantile_map
+
+    rng_term, rss_term = (np.array(a, dtype=float) for a in spread)
+    u = ndtr(np.asarray(link_z, dtype=float))
+    loss = np.zeros(lc.shape) if loss_db is None else np.nan_to_num(np.asarray(loss_db, float), nan=0.0)
+    for code in range(3):
+        m = model.of_class(code)
+        sel = lc == code
+        if m is None or not sel.any():
+            continue
+        rng_term[sel] = quantile_map(m.effects_m, u[0][sel]) + m.within_sigma_m * z[0][sel]
+        rss_term[sel] = (quantile_map(m.rss_effects_db, u[1][sel]) + m.rss_within_sigma_db * z[1][sel]
+                         + m.rss_loss_slope * loss[sel])  # fmt: skip
+    return rng_term, rss_term
+
+
+def _draw_links(profile, lc: np.ndarray, path_m: np.ndarray, rng: np.random.Generator,
+                link_z: np.ndarray | None = None, loss_db: np.ndarray | None = None):  # fmt: skip
     """Noisy (range_m, rss_dbm) for every link (placeholders where OUT / NaN), and the usable mask."""
     usable = (lc != _OUT) & np.isfinite(path_m)
     lc_eval = np.where(usable, lc, int(LinkClass.LOS))  # the curves never see OUT or NaN
@@ -62,8 +92,15 @@ def _draw_links(profile, lc: np.ndarray, path_m: np.ndarray, rng: np.random.Gene
     z = rng.standard_normal((2, *lc.shape))  # drawn for all links: independent of cuts
     d_app = apparent_distance(profile, lc_eval, path_eval)
     _, sigma_m, rss_mean, rss_sigma = profile.curves(lc_eval, d_app)
-    range_m = np.maximum(d_app + np.maximum(np.asarray(sigma_m, float), 0.0) * z[0], 0.0)
-    rss_dbm = np.asarray(rss_mean, float) + np.maximum(np.asarray(rss_sigma, float), 0.0) * z[1]
+    spread = (np.maximum(np.asarray(sigma_m, float), 0.0) * z[0],
+              np.maximum(np.asarray(rss_sigma, float), 0.0) * z[1])  # fmt: skip
+    model = getattr(profile, "link_offsets", None)
+    if model is not None and link_z is not None:
+        if np.shape(link_z) != (2, *lc.shape):
+            raise ValueError(f"link_z has shape {np.shape(link_z)}, expected {(2, *lc.shape)}")
+        spread = _two_level(model, np.where(usable, lc, _OUT), link_z, loss_db, z, spread)
+    range_m = np.maximum(d_app + spread[0], 0.0)
+    rss_dbm = np.asarray(rss_mean, float) + spread[1]
     keep = usable & (path_eval <= float(profile.max_range_m))
     if profile.min_power_dbm is not None:
         keep &= rss_dbm >= float(profile.min_power_dbm)
@@ -80,6 +117,8 @@ def simulate_ranges(
     *,
     first_seq: int = 0,
     t_link_s: np.ndarray | None = None,
+    link_z: np.ndarray | None = None,
+    loss_db: np.ndarray | None = None,
 ) -> RangeStream:
     """Simulate the UWB ranges of N ranging cycles to M anchors (module docstring for the model).
 
@@ -92,14 +131,16 @@ def simulate_ranges(
     their number. ``link_class`` is the true class of the link (a truth column).
     With ``t_link_s`` (N, M) (the round-robin schedule), range (n, j) is stamped ``t_link_s[n, j]``
     and numbered ``seq = first_seq + n·M + j``: every range is its own measurement.
-    Negative σ values from a profile are clamped to 0.
+    Negative σ values from a profile are clamped to 0. ``link_z`` (2, N, M): the persistent
+    per-link field values (range, RSS) of the two-level model, ``loss_db`` (N, M) the traced
+    interaction loss [dB] (module docstring); both ignored by profiles without ``link_offsets``.
     """
     t_cycle_s = np.asarray(t_cycle_s, dtype=float)
     anchor_ids = as_id_array(anchor_ids)
     lc = np.asarray(link_class).astype(np.int64)
     path_m = np.asarray(path_m, dtype=float)
     _check_shapes(t_cycle_s, anchor_ids, lc, path_m)
-    range_m, rss_dbm, keep = _draw_links(profile, lc, path_m, rng)
+    range_m, rss_dbm, keep = _draw_links(profile, lc, path_m, rng, link_z, loss_db)
     rows, cols = np.nonzero(keep)  # row-major: cycle, then anchor order
     if t_link_s is not None:  # round robin: each range at its own slot, its own seq
         return RangeStream(
