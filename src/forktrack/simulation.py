@@ -30,7 +30,9 @@ from .streams import Anchors, FlowStream, ImuStream, OdomStream, RangeStream, Tr
 from .vehicle import Actuation, CommandLog, Limits, compile_route, read_command_log, simulate_truth
 
 #: order of the children spawned from a run's SeedSequence
-SEED_CHILDREN = ("actuation", "uwb", "imu", "flow", "uwb_fp", "odom")
+#: per-sensor seed children, spawned in this order (new ones go at the end: earlier streams unchanged);
+#: ``uwb_link`` draws the per-link field of a two-level channel profile (``link_offsets``)
+SEED_CHILDREN = ("actuation", "uwb", "imu", "flow", "uwb_fp", "odom", "uwb_link")
 
 
 @dataclass(frozen=True)
@@ -250,6 +252,28 @@ def trace_route(
     return rows, tag_xyz, LinkTrace(**cat)
 
 
+def link_offset_inputs(
+    scn: Scenario, truth: Truth, rows: np.ndarray, tag_xyz: np.ndarray, links: LinkTrace,
+    profile: ChannelProfile, rng: np.random.Generator,
+) -> dict[str, np.ndarray]:  # fmt: skip
+    """``link_z`` and ``loss_db`` for :func:`simulate_ranges` when ``profile`` has a two-level
+    ``link_offsets`` block (else {}): the per-anchor :class:`LinkField` drawn from ``rng``, at the
+    tag position of every link (its own slot's position for round robin)."""
+    model = getattr(profile, "link_offsets", None)
+    if model is None:
+        return {}
+    from .sensors.link_field import LinkField
+
+    field = LinkField(rng, len(scn.anchors), model.correlation_m)
+    if scn.sensors.uwb.schedule == "simultaneous":
+        xy = tag_xyz[:, :2]
+    else:
+        per_link = link_rows(scn, len(truth), rows)
+        cols = range(per_link.shape[1])
+        xy = np.stack([tag_positions(scn, truth, per_link[:, j])[:, :2] for j in cols], axis=1)
+    return {"link_z": field.at(xy), "loss_db": links.loss_db}
+
+
 def _fp_curve():
     from .nlos.fpcurve import default_fp_curve
 
@@ -288,6 +312,7 @@ def simulate_run(
         profile,
         rng["uwb"],
         t_link_s=t_link,
+        **link_offset_inputs(scn, truth, rows, tag_xyz, links, profile, rng["uwb_link"]),
     )
     fp_dbm = simulate_first_path(
         ranges, anchors.anchor_id, rows.shape[0], _fp_curve(), rng["uwb_fp"], profile=profile,

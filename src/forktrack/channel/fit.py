@@ -321,7 +321,7 @@ def _score_holdout(res: dict[str, Any], held: MeasurementTable, q: str) -> None:
     )
 
 
-def _power_floor(t: MeasurementTable, cfg: FitConfig) -> float:
+def power_floor(t: MeasurementTable, cfg: FitConfig) -> float:
     if cfg.min_power_dbm is not None:
         return float(cfg.min_power_dbm)
     rss = t.rss_dbm[np.isfinite(t.rss_dbm)]
@@ -337,10 +337,13 @@ def fit_profile(
     held_groups: list[str] | None = None,
     progress: Progress | None = None,
     nlos_hard_geometry: dict[str, Any] | None = None,
+    rss_floor_dbm: float | None = None,
 ) -> ChannelProfile:
     """Fit a :class:`ChannelProfile` to the training rows (``held``: held-out rows, scored only).
     ``nlos_hard_geometry`` (with ``nlos_hard_offset="path"``: the rows' distances are traced path
-    lengths) describes that geometry; it is stored in ``extras.nlos_hard_geometry``."""
+    lengths) describes that geometry; it is stored in ``extras.nlos_hard_geometry``.
+    ``rss_floor_dbm``: the power floor of the measured RSS when ``train``'s RSS is not the measured
+    one (fitted net of the interaction loss); default :func:`power_floor` of ``train``."""
     import optuna
     import sklearn
 
@@ -398,7 +401,8 @@ def fit_profile(
     if nlos_hard_geometry is not None:
         extras["nlos_hard_geometry"] = nlos_hard_geometry
     return ChannelProfile(
-        name=name, grid_m=grid, min_power_dbm=_power_floor(fitted, cfg), max_range_m=float(max_range),
+        name=name, grid_m=grid, max_range_m=float(max_range),
+        min_power_dbm=power_floor(fitted, cfg) if rss_floor_dbm is None else rss_floor_dbm,
         interpolation="linear", source="forktrack channel fit: " + ", ".join(sorted(set(train.source))),
         notes=tuple(notes), fp_power_offset_db=fp, extras=extras, **tabs,
         link_offsets=_link_offsets(train, fits, present, cfg, nlos_hard_geometry),

@@ -5,19 +5,23 @@ curve's full spread: it sits at its own bias (its multipath is fixed) and scatte
 that. For link class c, path length L [m] and apparent distance L' = max(L + μ_c(L), 0)
 (:mod:`.profile`), the two-level model is
 
-    r   = max(L' + b_c(u) + σ_w,c · z_r, 0)             b_c(u) = Q_c(u)      [m]
-    rss = P_c(L') + s_c · ℓ + β_c(u) + σ_wP,c · z_p     β_c(u) = Q^P_c(u)    [dBm]
+    r   = max(L' + τ_c(L') Q_c(u) + σ_w,c z_r, 0)       τ_c² = max(σ_c(L')² − σ_w,c², 0)     [m]
+    rss = P_c(L') + s_c ℓ + τ_P,c(L') Q^P_c(u) + σ_wP,c z_p                               [dBm]
 
 with z_r, z_p ~ N(0, 1) drawn per ranging, and u ∈ (0, 1) per *link*, persistent: u = Φ(z(x)) for a
 stationary unit Gaussian random field z of the tag position x per anchor
 (:class:`forktrack.sensors.link_field.LinkField`), so the offset is reproducible from the seed and
 spatially consistent (correlation exp(−|Δx|² / (2 λ²)), λ = :attr:`LinkOffsetModel.correlation_m`).
-Q_c is the empirical quantile function of the training placements' offsets b̂_i (out-of-group
-mean residuals about the class curve, :func:`forktrack.channel.fit`): sorted values at plotting
-positions p_i = (i − ½)/n, linear in between, constant beyond (a non-parametric random-effect
-distribution: no Gaussian assumed, the data's outliers are kept). σ_w,c is the pooled
-within-placement σ (one-way ANOVA). ℓ [dB] is the traced path's interaction loss and s_c [dB/dB]
-the RSS slope over it (0 where not fitted).
+σ_c(L') is the profile's range σ curve: the spread of a *new* placement about the class curve
+(fitted on out-of-group residuals), which the two-level model splits into the between-placement
+part τ_c (persistent) and the within-placement σ_w,c (pooled, one-way ANOVA), so the marginal
+spread of a link stays σ_c(L') and only its correlation in time changes. Q_c is the empirical
+quantile function of the training placements' standardised offsets ζ_i = b̂_i / τ_c(L_i) (b̂_i
+out-of-group mean residuals, :mod:`.link_fit`; rescaled to unit RMS): sorted values at plotting
+positions p_i = (i − ½)/n, linear in between, constant beyond — a non-parametric random-effect
+shape (no Gaussian assumed, the data's outliers are kept) on the fitted heteroscedastic scale.
+The RSS terms are the same with the RSS σ curve. ℓ [dB] is the traced path's interaction loss and
+s_c [dB/dB] the RSS slope over it (0 where not fitted).
 
 Stored in the profile YAML under ``link_offsets`` (optional; profiles without it, like the built-in
 gtec ones, draw every ranging independently with σ_c(L'), as the paper).
@@ -34,7 +38,12 @@ import numpy as np
 from ..errors import ProfileError
 
 CLASS_KEYS = ("los", "nlos_soft", "nlos_hard")
-_CLASS_FIELDS = ("effects_m", "within_sigma_m", "rss_effects_db", "rss_within_sigma_db", "rss_loss_slope")
+_CLASS_FIELDS = ("effects", "within_sigma_m", "rss_effects", "rss_within_sigma_db", "rss_loss_slope")
+
+
+def between_sigma(total_sigma: np.ndarray, within_sigma: float) -> np.ndarray:
+    """τ = √max(σ² − σ_w², 0): the persistent part of a total spread σ (element-wise)."""
+    return np.sqrt(np.maximum(np.asarray(total_sigma, dtype=float) ** 2 - within_sigma**2, 0.0))
 
 
 def quantile_map(values: tuple[float, ...] | np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -49,14 +58,14 @@ def quantile_map(values: tuple[float, ...] | np.ndarray, u: np.ndarray) -> np.nd
 class ClassLinkOffsets:
     """Two-level model of one link class (units in the names; see the module docstring)."""
 
-    effects_m: tuple[float, ...]  #: the training placements' range offsets b̂_i [m], sorted
+    effects: tuple[float, ...]  #: the training placements' standardised range offsets ζ_i, sorted
     within_sigma_m: float  #: pooled within-placement range σ [m]
-    rss_effects_db: tuple[float, ...]  #: the placements' RSS offsets [dB], sorted
+    rss_effects: tuple[float, ...]  #: the placements' standardised RSS offsets, sorted
     rss_within_sigma_db: float  #: pooled within-placement RSS σ [dB]
     rss_loss_slope: float = 0.0  #: s_c: RSS change per dB of interaction loss [dB/dB]
 
     def __post_init__(self) -> None:
-        for name in ("effects_m", "rss_effects_db"):
+        for name in ("effects", "rss_effects"):
             v = tuple(sorted(float(x) for x in getattr(self, name)))
             if not v or not all(np.isfinite(v)):
                 raise ProfileError("must be a non-empty list of finite numbers", field=name)

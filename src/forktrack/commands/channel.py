@@ -36,12 +36,15 @@ def fit_to_file(data: Sequence[str | Path], out: Path, cfg, *, name: str | None 
     table = read_all(data, range_column=range_column)
     held_groups = fitmod.holdout_groups(table, cfg.holdout, cfg.seed)
     held = np.isin(table.group, held_groups)
-    geometry = None
+    geometry, floor = None, None
     if cfg.nlos_hard_offset == "path":
+        counts = np.bincount(table.link_class[~held], minlength=3)[:3]
+        fitted = ~held & np.isin(table.link_class, np.flatnonzero(counts >= fitmod.MIN_CLASS_ROWS))
+        floor = fitmod.power_floor(table.select(fitted), cfg)  # of the measured RSS, before any loss term
         table, geometry = _traced_nlos_hard(table, data, held, cfg.path_rule, cfg.link_offsets)
     profile = fitmod.fit_profile(
         table.select(~held), cfg, name=name or out.stem, held=table.select(held), held_groups=held_groups,
-        progress=progress, nlos_hard_geometry=geometry,
+        progress=progress, nlos_hard_geometry=geometry, rss_floor_dbm=floor,
     )  # fmt: skip
     out.parent.mkdir(parents=True, exist_ok=True)
     channel.save_profile(profile, out)

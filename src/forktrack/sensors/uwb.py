@@ -22,7 +22,8 @@ generator, so adding it changed none of the range / RSS draws.
 Two-level model (profiles with ``link_offsets``, :mod:`forktrack.channel.link_offsets`, and a
 caller that passes ``link_z``, the per-link persistent field values of
 :class:`~forktrack.sensors.link_field.LinkField`): for the classes the model covers, σ_c(L')·z_r
-becomes b_c(Φ(z_link)) + σ_w,c·z_r and the RSS gets s_c·ℓ + β_c(Φ(z_link,P)) added, with ℓ the
+becomes τ_c(L')·Q_c(Φ(z_link)) + σ_w,c·z_r (τ² = σ² − σ_w²: the same marginal spread, split into
+a persistent and a per-ranging part) and the RSS likewise, plus s_c·ℓ, with ℓ the
 traced interaction loss (``loss_db``, 0 when not given) — a persistent offset per link plus
 per-ranging noise. Without ``link_z`` (or without the block) every ranging is drawn independently.
 
@@ -62,14 +63,15 @@ def _check_shapes(t_cycle_s, anchor_ids, link_class, path_m) -> tuple[int, int]:
 
 
 def _two_level(model, lc: np.ndarray, link_z: np.ndarray, loss_db: np.ndarray | None, z: np.ndarray,
-               spread: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """The per-link offset + per-ranging noise of the classes ``model`` covers; ``spread`` (range,
-    RSS) holds the independent-draw terms σ·z, replaced where the model applies."""
+               sigmas: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """(range, RSS) spread terms: σ·z (independent draws), replaced for the classes ``model``
+    covers by τ(L')·Q(Φ(z_link)) + σ_w·z (+ s·ℓ for the RSS); ``sigmas`` the curves' σ at L'."""
     from scipy.special import ndtr
 
-    from ..channel.link_offsets import quantile_map
+    from ..channel.link_offsets import between_sigma, quantile_map
 
-    rng_term, rss_term = (np.array(a, dtype=float) for a in spread)
+    sig_r, sig_p = sigmas
+    rng_term, rss_term = sig_r * z[0], sig_p * z[1]
     u = ndtr(np.asarray(link_z, dtype=float))
     loss = np.zeros(lc.shape) if loss_db is None else np.nan_to_num(np.asarray(loss_db, float), nan=0.0)
     for code in range(3):
@@ -77,8 +79,10 @@ def _two_level(model, lc: np.ndarray, link_z: np.ndarray, loss_db: np.ndarray | 
         sel = lc == code
         if m is None or not sel.any():
             continue
-        rng_term[sel] = quantile_map(m.effects_m, u[0][sel]) + m.within_sigma_m * z[0][sel]
-        rss_term[sel] = (quantile_map(m.rss_effects_db, u[1][sel]) + m.rss_within_sigma_db * z[1][sel]
+        tau_r = between_sigma(sig_r[sel], m.within_sigma_m)
+        tau_p = between_sigma(sig_p[sel], m.rss_within_sigma_db)
+        rng_term[sel] = tau_r * quantile_map(m.effects, u[0][sel]) + m.within_sigma_m * z[0][sel]
+        rss_term[sel] = (tau_p * quantile_map(m.rss_effects, u[1][sel]) + m.rss_within_sigma_db * z[1][sel]
                          + m.rss_loss_slope * loss[sel])  # fmt: skip
     return rng_term, rss_term
 
@@ -92,13 +96,13 @@ def _draw_links(profile, lc: np.ndarray, path_m: np.ndarray, rng: np.random.Gene
     z = rng.standard_normal((2, *lc.shape))  # drawn for all links: independent of cuts
     d_app = apparent_distance(profile, lc_eval, path_eval)
     _, sigma_m, rss_mean, rss_sigma = profile.curves(lc_eval, d_app)
-    spread = (np.maximum(np.asarray(sigma_m, float), 0.0) * z[0],
-              np.maximum(np.asarray(rss_sigma, float), 0.0) * z[1])  # fmt: skip
+    sigmas = (np.maximum(np.asarray(sigma_m, float), 0.0), np.maximum(np.asarray(rss_sigma, float), 0.0))
+    spread = (sigmas[0] * z[0], sigmas[1] * z[1])
     model = getattr(profile, "link_offsets", None)
     if model is not None and link_z is not None:
         if np.shape(link_z) != (2, *lc.shape):
             raise ValueError(f"link_z has shape {np.shape(link_z)}, expected {(2, *lc.shape)}")
-        spread = _two_level(model, np.where(usable, lc, _OUT), link_z, loss_db, z, spread)
+        spread = _two_level(model, np.where(usable, lc, _OUT), link_z, loss_db, z, sigmas)
     range_m = np.maximum(d_app + spread[0], 0.0)
     rss_dbm = np.asarray(rss_mean, float) + spread[1]
     keep = usable & (path_eval <= float(profile.max_range_m))
