@@ -54,6 +54,12 @@ def test_cli_fit_writes_a_loadable_profile(tmp_path, capsys):
     assert len(p.extras["fit"]["holdout_groups"]) == 2 * 2  # ⌈25 % of 8 set-ups⌉ per class
     assert main(["channel", "validate", str(out), str(data), "--out", str(tmp_path / "v")]) == 0
     assert "p vs 160 measured rows (holdout)" in capsys.readouterr().out
+    # two-level block for the fitted classes (6 training set-ups each), none with --no-link-offsets
+    assert {k for k, _ in p.link_offsets.classes} == {"los", "nlos_soft"}
+    assert len(p.link_offsets.of_class(0).effects) == 6 and p.link_offsets.correlation_m == 1.0
+    assert main([*args, "--seed", "4", "--no-link-offsets", "--out", str(tmp_path / "q.yaml")]) == 0
+    q = get_profile(str(tmp_path / "q.yaml"))
+    assert q.link_offsets is None and np.array_equal(q.offset_m, p.offset_m)
 
 
 def test_cli_replica(tmp_path, capsys):

@@ -401,6 +401,13 @@ def channel_fit_cmd(
     path_rule: Annotated[
         str, typer.Option("--path-rule", help="With --nlos-hard-offset path: strongest | first traced path.")
     ] = "strongest",
+    link_offsets: Annotated[
+        bool, typer.Option("--link-offsets/--no-link-offsets",
+                           help="Two-level model: persistent per-link offset + per-ranging noise.")
+    ] = True,
+    link_correlation: Annotated[
+        float, typer.Option("--link-correlation", min=0.01, help="Per-link field correlation length [m].")
+    ] = 1.0,
 ) -> None:
     """Fit per-class offset / σ / RSS curves: MLPs chosen by optuna TPE on grouped-CV likelihood."""
     from .channel.fit import FitConfig
@@ -409,6 +416,7 @@ def channel_fit_cmd(
     cfg = FitConfig(
         seed=seed, trials=trials, folds=folds, holdout=holdout, workers=workers,
         base=None if base == "none" else base, nlos_hard_offset=nlos_hard_offset, path_rule=path_rule,
+        link_offsets=link_offsets, link_correlation_m=link_correlation,
     )  # fmt: skip
     report = fit_with_progress(data, out, cfg, name=name, range_column=range_column)
     for line in fit_report_lines(report):
@@ -451,12 +459,16 @@ def channel_replica_cmd(
         typer.Option("--profile-extended", help="Profile of order 2 + diffraction (default: --profile)."),
     ] = None,
     split: Annotated[str, typer.Option("--split", help="auto | holdout | all placements compared.")] = "auto",
+    realisations: Annotated[
+        int, typer.Option("--realisations", min=0, help="Also KS / W1 over this many seeds.")
+    ] = 0,
 ) -> None:
     """Apartment replica: tracer class vs data-set label (confusion), range errors side by side,
     for the paper's single bounce and for order 2 + diffraction."""
-    from .commands.channel import replica_to_dir
+    from .commands.channel import realisation_lines, replica_to_dir
 
-    s = replica_to_dir(data, profile, out, seed=seed, extended_profile=profile_extended, split=split)
+    s = replica_to_dir(data, profile, out, seed=seed, extended_profile=profile_extended, split=split,
+                       realisations=realisations)  # fmt: skip
     for key, title in (("order1", "order 1 (paper)"), ("order2_diffraction", "order 2 + diffraction")):
         o = s["orders"][key]
         typer.echo(f"{title}: tracer class vs label over {sum(map(sum, o['matrix']))} placements "
@@ -469,6 +481,8 @@ def channel_replica_cmd(
             w1 = "-" if r["wasserstein"] is None else f"{r['wasserstein']:.3f}"
             typer.echo(f"  {name:<9} range error ({s['split']}): measured n={r['n_measured']}, "
                        f"simulated n={r['n_simulated']}, KS {ks}, W1 {w1} m")  # fmt: skip
+        for line in realisation_lines(o):
+            typer.echo(line)
     typer.echo(f"wrote {out}/replica.json and {s['figures'][0]}")
 
 

@@ -189,7 +189,8 @@ def summary_lines(summary: dict[str, Any]) -> list[str]:
 
 
 def replica_to_dir(data: str | Path, profile_name: str, out: Path, *, seed: int = 0,
-                   extended_profile: str | None = None, split: str = "auto") -> dict[str, Any]:  # fmt: skip
+                   extended_profile: str | None = None, split: str = "auto",
+                   realisations: int = 0) -> dict[str, Any]:  # fmt: skip
     """Kolakowski apartment replica, order 1 (``profile_name``) and order 2 + diffraction
     (``extended_profile``, default the same): confusion of tracer class vs label, range errors on
     the placements the extended profile held out; writes replica.json (order 1 at the top level
@@ -200,7 +201,7 @@ def replica_to_dir(data: str | Path, profile_name: str, out: Path, *, seed: int 
 
     profile = get_profile(profile_name)
     ext = get_profile(extended_profile) if extended_profile else profile
-    both = side_by_side(data, profile, ext, seed=seed, split=split)
+    both = side_by_side(data, profile, ext, seed=seed, split=split, realisations=realisations)
     out.mkdir(parents=True, exist_ok=True)
     runs = {"order 1": both["order1"], "order 2 + diffraction": both["order2_diffraction"]}
     fig = write_replica_figure(runs, out)
@@ -211,3 +212,21 @@ def replica_to_dir(data: str | Path, profile_name: str, out: Path, *, seed: int 
     summary = dict(orders["order1"]) | {"orders": orders, "split": both["split"], "figures": [fig.name]}
     _atomic_json(summary, out / "replica.json")
     return summary
+
+
+def realisation_lines(order: dict[str, Any]) -> list[str]:
+    """Lines of the KS / W₁ spread over realisations of one order of the replica (none if not run)."""
+    r = order.get("realisations")
+    if not r:
+        return []
+    lines = [f"  over {r['count']} seeds ({r['seeds'][0]}..{r['seeds'][1]}): KS median [5 %, 95 %], "
+             "model vs model, predictive; W1 median [m]"]  # fmt: skip
+    for name, v in r["labels"].items():
+        k, n = v["ks"], v["ks_model_vs_model"]
+        lines.append(
+            f"  {name:<9} KS {k['median']:.3f} [{k['p05']:.3f}, {k['p95']:.3f}] (≤ 0.30 in "
+            f"{v['ks_at_most_0_30']:.0%}), model vs model {n['median']:.3f} "
+            f"[{n['p05']:.3f}, {n['p95']:.3f}], "
+            f"predictive {v['ks_predictive']:.3f}; W1 {v['wasserstein_m']['median']:.3f}"
+        )
+    return lines
