@@ -21,7 +21,7 @@ import numpy as np
 
 FEATURES = 64  #: random Fourier features per (channel, anchor)
 CHANNELS = 2  #: 0: range offset, 1: RSS offset
-CHUNK = 2048  #: cycles evaluated at once
+CHUNK = 8192  #: cycles evaluated at once
 
 
 class LinkField:
@@ -50,9 +50,11 @@ class LinkField:
             xy = np.broadcast_to(xy[:, None, :], (xy.shape[0], idx.size, 2))
         if xy.ndim != 3 or xy.shape[1:] != (idx.size, 2):
             raise ValueError(f"tag_xy has shape {np.shape(tag_xy)}, expected (N, 2) or (N, {idx.size}, 2)")
-        om, ph = self.omega[:, idx], self.phase[:, idx]  # (K, M, F, 2), (K, M, F)
         out = np.empty((CHANNELS, xy.shape[0], idx.size))
-        for a in range(0, xy.shape[0], CHUNK):  # bounded memory: CHUNK × M × F per channel
-            arg = np.einsum("nmd,kmfd->knmf", xy[a : a + CHUNK], om) + ph[:, None]
-            out[:, a : a + CHUNK] = np.sqrt(2.0 / om.shape[2]) * np.cos(arg).sum(axis=-1)
+        gain = np.sqrt(2.0 / self.omega.shape[2])
+        for k in range(CHANNELS):
+            for j, a in enumerate(idx):  # (N, 2) @ (2, F): one small matrix product per anchor
+                for s in range(0, xy.shape[0], CHUNK):  # bounded memory: CHUNK × F
+                    arg = xy[s : s + CHUNK, j] @ self.omega[k, a].T + self.phase[k, a]
+                    out[k, s : s + CHUNK, j] = gain * np.cos(arg).sum(axis=1)
         return out
