@@ -171,4 +171,5 @@ def test_simulator_links_keep_their_offset_while_the_tag_stays_near(tmp_path):
 
     assert lag1(runs[0]) > 0.9 and abs(lag1(runs[2])) < 0.2
     assert np.array_equal(runs[2].imu.t_s, runs[0].imu.t_s) and np.array_equal(
-        runs[2].imu.ax_mps2, runs[0].imu.ax_mps2)  # the other sensors' streams are unchanged
+        runs[2].imu.ax_mps2, runs[0].imu.ax_mps2
+    )  # the other sensors' streams are unchanged

@@ -402,8 +402,11 @@ def channel_fit_cmd(
         str, typer.Option("--path-rule", help="With --nlos-hard-offset path: strongest | first traced path.")
     ] = "strongest",
     link_offsets: Annotated[
-        bool, typer.Option("--link-offsets/--no-link-offsets",
-                           help="Two-level model: persistent per-link offset + per-ranging noise.")
+        bool,
+        typer.Option(
+            "--link-offsets/--no-link-offsets",
+            help="Two-level model: persistent per-link offset + per-ranging noise.",
+        ),
     ] = True,
     link_correlation: Annotated[
         float, typer.Option("--link-correlation", min=0.01, help="Per-link field correlation length [m].")

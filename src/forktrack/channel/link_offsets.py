@@ -106,6 +106,7 @@ class LinkOffsetModel:
 
 def link_offsets_to_dict(model: LinkOffsetModel) -> dict[str, Any]:
     """Plain mapping for the profile YAML."""
+
     def plain(v: Any) -> Any:
         return list(v) if isinstance(v, tuple) else v
 

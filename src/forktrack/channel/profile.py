@@ -269,8 +269,16 @@ class ChannelProfile:
         return hash((self.name, self.grid_m.tobytes(), self._stack.tobytes()))  # type: ignore[attr-defined]
 
 
-_SCALARS = ("name", "min_power_dbm", "max_range_m", "interpolation", "source", "notes", "extras",
-            "link_offsets")
+_SCALARS = (
+    "name",
+    "min_power_dbm",
+    "max_range_m",
+    "interpolation",
+    "source",
+    "notes",
+    "extras",
+    "link_offsets",
+)
 
 
 def _finite_float(value: Any, name: str) -> float:
