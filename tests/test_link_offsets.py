@@ -4,6 +4,7 @@ sensor, fit, simulator). Expected values are computed by hand in each test."""
 from __future__ import annotations
 
 import dataclasses
+import pickle
 
 import numpy as np
 import pytest
@@ -105,6 +106,8 @@ def test_profile_file_round_trip_and_bad_blocks(tmp_path):
     back = load_profile(tmp_path / "p.yaml")
     assert back == prof and back.link_offsets.of_class(HARD).effects == (-1.0, 0.5)
     assert back.link_offsets.of_class(LOS) is None
+    assert pickle.loads(pickle.dumps(prof)) == prof  # campaign workers get the block too
+    assert prof != get_profile("gtec-2020")
     doc = yaml.safe_load((tmp_path / "p.yaml").read_text())
     for edit, field in (
         (lambda d: d["link_offsets"]["classes"]["nlos_hard"].update(effects="x"), "nlos_hard"),
