@@ -132,7 +132,8 @@ def test_fit_path_offset_learns_the_residual_over_the_traced_path(tmp_path):
 
     t = read_kolakowski(KOLA)
     train = ~np.isin(t.group, holdout_groups(t, cfg.holdout, cfg.seed))
-    assert prof.min_power_dbm == np.floor(np.quantile(t.rss_dbm[train], 0.001) * 2) / 2
+    rss = t.rss_dbm[train & np.isfinite(t.rss_dbm)]
+    assert prof.min_power_dbm == np.floor(np.quantile(rss, 0.001) * 2) / 2 == -98.5
 
 
 def test_path_offset_needs_one_kolakowski_folder(tmp_path):
