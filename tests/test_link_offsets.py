@@ -140,6 +140,24 @@ def test_placement_effects_by_hand():
     assert np.isclose(within, np.sqrt(40 * 0.0025 / 36))  # pooled: Σ (y − ȳ_g)² / (N − G)
 
 
+def test_loo_joint_nll_by_hand():
+    """Three placements; leaving one out, the other two have equal ζ = 1, so G₋g is a point mass and
+    the two-level NLL is a plain Gaussian sum at offset τ_g·1 (hand formula below)."""
+    from forktrack.channel.link_fit import loo_joint_nll
+
+    r = np.array([0.5, 0.6, 0.4, 0.5, 0.55, 0.45])
+    groups = np.repeat(np.array(["a", "b", "c"]), 2)
+    zeta, tau, sw, st = np.ones(3), np.array([0.5, 0.5, 0.5]), 0.05, 0.4
+    ind, two = loo_joint_nll(r, groups, np.full(6, st), sw, zeta, tau)
+
+    def nll(x, mu, s):
+        return np.sum(0.5 * np.log(2 * np.pi * s**2) + (x - mu) ** 2 / (2 * s**2))
+
+    assert np.isclose(ind, nll(r, 0.0, st) / 6)
+    assert np.isclose(two, nll(r, 0.5, sw) / 6)
+    assert two < ind  # clumps at their offset: the two-level model is far more likely
+
+
 def test_standardised_offsets_have_unit_rms():
     from forktrack.channel.link_fit import standardised
 

@@ -400,23 +400,16 @@ def fit_profile(
     }  # fmt: skip
     if nlos_hard_geometry is not None:
         extras["nlos_hard_geometry"] = nlos_hard_geometry
+    link = None
+    if cfg.link_offsets:  # two-level block; adds the training-only check to fits[c]["link_offsets"]
+        from .link_fit import profile_link_offsets
+
+        link = profile_link_offsets(train, fits, present, cfg, nlos_hard_geometry)
     return ChannelProfile(
         name=name, grid_m=grid, max_range_m=float(max_range),
         min_power_dbm=power_floor(fitted, cfg) if rss_floor_dbm is None else rss_floor_dbm,
         interpolation="linear", source="forktrack channel fit: " + ", ".join(sorted(set(train.source))),
         notes=tuple(notes), fp_power_offset_db=fp, extras=extras, **tabs,
-        link_offsets=_link_offsets(train, fits, present, cfg, nlos_hard_geometry),
+        link_offsets=link,
     )  # fmt: skip
 
-
-def _link_offsets(train: MeasurementTable, fits: dict, present: list[int], cfg: FitConfig, geometry):
-    """The two-level block (:mod:`.link_fit`) of the fitted classes, or None (``cfg.link_offsets``
-    off); NLOS-hard takes the RSS slope over the interaction loss from the traced geometry."""
-    if not cfg.link_offsets:
-        return None
-    from .link_fit import class_link_offsets, link_offset_model
-
-    slope = float((geometry or {}).get("rss_loss_slope_db_per_db", 0.0))
-    models = {CLASS_KEYS[c]: class_link_offsets(train.of_class(c), fits[c], _sub_seed(cfg.seed, 4, c), cfg,
-                                                slope if c == 2 else 0.0) for c in present}  # fmt: skip
-    return link_offset_model(models, cfg.link_correlation_m)
