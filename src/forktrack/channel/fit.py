@@ -74,6 +74,8 @@ class FitConfig:
     holdout: float = 0.25  #: fraction of each class's groups held out for `validate`
     min_power_dbm: float | None = None  #: override of the data-derived power floor [dBm]
     max_range_m: float | None = None  #: override of the data-derived usable range [m]
+    link_offsets: bool = True  #: two-level model: per-link persistent offset + noise (.link_fit)
+    link_correlation_m: float = 1.0  #: correlation length of the per-link field [m]
 
 
 def _sub_seed(seed: int, *keys: int) -> int:
@@ -130,7 +132,7 @@ def _by_point(x: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     return x[first], counts.astype(float), inv.ravel()
 
 
-def _fit_net(p: dict, seed: int, cfg: FitConfig, x: np.ndarray, t: np.ndarray, groups: np.ndarray) -> Any:
+def fit_net(p: dict, seed: int, cfg: FitConfig, x: np.ndarray, t: np.ndarray, groups: np.ndarray) -> Any:
     """An MLP fitted to targets t (n,) at x (n,): on the per-point means, weighted by counts."""
     from sklearn.exceptions import ConvergenceWarning
 
@@ -155,15 +157,15 @@ def fit_hetero(
     x0, sx = float(np.mean(d)), float(np.std(d)) or 1.0
     y0, sy = float(np.mean(y)), float(np.std(y)) or 1.0
     xs, ys = (d - x0) / sx, (y - y0) / sy
-    f = _fit_net(params["mean"], seed, cfg, xs, ys, groups)
+    f = fit_net(params["mean"], seed, cfg, xs, ys, groups)
     r = np.empty_like(ys)
     if len(np.unique(groups)) >= 2:
         for tr, te in _folds(groups, INNER_FOLDS):
-            fi = _fit_net(params["mean"], seed, cfg, xs[tr], ys[tr], groups[tr])
+            fi = fit_net(params["mean"], seed, cfg, xs[tr], ys[tr], groups[tr])
             r[te] = ys[te] - fi.predict(xs[te, None])
     else:
         r = ys - f.predict(xs[:, None])
-    g = _fit_net(params["log_var"], seed + 1, cfg, xs, np.log(r**2 + _LOG_EPS), groups)
+    g = fit_net(params["log_var"], seed + 1, cfg, xs, np.log(r**2 + _LOG_EPS), groups)
     gx = np.clip(g.predict(xs[:, None]), *LOG_VAR_CLIP)
     gain = float(np.mean(r**2 / np.exp(gx)))
     return {
@@ -319,7 +321,7 @@ def _score_holdout(res: dict[str, Any], held: MeasurementTable, q: str) -> None:
     )
 
 
-def _power_floor(t: MeasurementTable, cfg: FitConfig) -> float:
+def power_floor(t: MeasurementTable, cfg: FitConfig) -> float:
     if cfg.min_power_dbm is not None:
         return float(cfg.min_power_dbm)
     rss = t.rss_dbm[np.isfinite(t.rss_dbm)]
@@ -335,10 +337,13 @@ def fit_profile(
     held_groups: list[str] | None = None,
     progress: Progress | None = None,
     nlos_hard_geometry: dict[str, Any] | None = None,
+    rss_floor_dbm: float | None = None,
 ) -> ChannelProfile:
     """Fit a :class:`ChannelProfile` to the training rows (``held``: held-out rows, scored only).
     ``nlos_hard_geometry`` (with ``nlos_hard_offset="path"``: the rows' distances are traced path
-    lengths) describes that geometry; it is stored in ``extras.nlos_hard_geometry``."""
+    lengths) describes that geometry; it is stored in ``extras.nlos_hard_geometry``.
+    ``rss_floor_dbm``: the power floor of the measured RSS when ``train``'s RSS is not the measured
+    one (fitted net of the interaction loss); default :func:`power_floor` of ``train``."""
     import optuna
     import sklearn
 
@@ -395,8 +400,16 @@ def fit_profile(
     }  # fmt: skip
     if nlos_hard_geometry is not None:
         extras["nlos_hard_geometry"] = nlos_hard_geometry
+    link = None
+    if cfg.link_offsets:  # two-level block; adds the training-only check to fits[c]["link_offsets"]
+        from .link_fit import profile_link_offsets
+
+        link = profile_link_offsets(train, fits, present, cfg, nlos_hard_geometry)
     return ChannelProfile(
-        name=name, grid_m=grid, min_power_dbm=_power_floor(fitted, cfg), max_range_m=float(max_range),
+        name=name, grid_m=grid, max_range_m=float(max_range),
+        min_power_dbm=power_floor(fitted, cfg) if rss_floor_dbm is None else rss_floor_dbm,
         interpolation="linear", source="forktrack channel fit: " + ", ".join(sorted(set(train.source))),
         notes=tuple(notes), fp_power_offset_db=fp, extras=extras, **tabs,
+        link_offsets=link,
     )  # fmt: skip
+

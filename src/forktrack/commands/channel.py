@@ -36,12 +36,15 @@ def fit_to_file(data: Sequence[str | Path], out: Path, cfg, *, name: str | None 
     table = read_all(data, range_column=range_column)
     held_groups = fitmod.holdout_groups(table, cfg.holdout, cfg.seed)
     held = np.isin(table.group, held_groups)
-    geometry = None
+    geometry, floor = None, None
     if cfg.nlos_hard_offset == "path":
-        table, geometry = _traced_nlos_hard(table, data, held, cfg.path_rule)
+        counts = np.bincount(table.link_class[~held], minlength=3)[:3]
+        fitted = ~held & np.isin(table.link_class, np.flatnonzero(counts >= fitmod.MIN_CLASS_ROWS))
+        floor = fitmod.power_floor(table.select(fitted), cfg)  # of the measured RSS, before any loss term
+        table, geometry = _traced_nlos_hard(table, data, held, cfg.path_rule, cfg.link_offsets)
     profile = fitmod.fit_profile(
         table.select(~held), cfg, name=name or out.stem, held=table.select(held), held_groups=held_groups,
-        progress=progress, nlos_hard_geometry=geometry,
+        progress=progress, nlos_hard_geometry=geometry, rss_floor_dbm=floor,
     )  # fmt: skip
     out.parent.mkdir(parents=True, exist_ok=True)
     channel.save_profile(profile, out)
@@ -58,10 +61,18 @@ def fit_to_file(data: Sequence[str | Path], out: Path, cfg, *, name: str | None 
     return report
 
 
-def _traced_nlos_hard(table, data, held: np.ndarray, path_rule: str):
+def _traced_nlos_hard(table, data, held: np.ndarray, path_rule: str, with_loss: bool = False):
     """NLOS-hard distances → traced path lengths of the Kolakowski replica (order 2 + diffraction),
-    and the geometry summary (per path kind, on the training rows) stored in the profile."""
-    from ..channel.replica_paths import EXTENDED, kolakowski_root, path_kind_summary, with_traced_paths
+    and the geometry summary (per path kind, on the training rows) stored in the profile. With
+    ``with_loss`` (the two-level model) the NLOS-hard RSS is fitted net of s·ℓ, s the training
+    placements' RSS slope over the interaction loss ℓ (the sensor adds s·ℓ back)."""
+    from ..channel.replica_paths import (
+        EXTENDED,
+        kolakowski_root,
+        net_of_loss,
+        path_kind_summary,
+        with_traced_paths,
+    )
     from ..scene.tracer import PATH_RULES
 
     if path_rule not in PATH_RULES:
@@ -69,7 +80,12 @@ def _traced_nlos_hard(table, data, held: np.ndarray, path_rule: str):
     trace = {**EXTENDED, "path_rule": path_rule}
     traced, links = with_traced_paths(table, kolakowski_root(list(data)), trace)
     summary = path_kind_summary(traced.select(~held), links)
-    return traced, {"scene": "kolakowski-2018-apartment replica", "tracer": trace, **summary}
+    geometry = {"scene": "kolakowski-2018-apartment replica", "tracer": trace, **summary}
+    if with_loss and summary["rss_model"] is not None:
+        slope = summary["rss_model"]["c_per_db_of_interaction"]
+        traced = net_of_loss(traced, links, slope)
+        geometry["rss_loss_slope_db_per_db"] = slope
+    return traced, geometry
 
 
 def fit_with_progress(data, out: Path, cfg, **kw) -> dict[str, Any]:
@@ -173,7 +189,8 @@ def summary_lines(summary: dict[str, Any]) -> list[str]:
 
 
 def replica_to_dir(data: str | Path, profile_name: str, out: Path, *, seed: int = 0,
-                   extended_profile: str | None = None, split: str = "auto") -> dict[str, Any]:  # fmt: skip
+                   extended_profile: str | None = None, split: str = "auto",
+                   realisations: int = 0) -> dict[str, Any]:  # fmt: skip
     """Kolakowski apartment replica, order 1 (``profile_name``) and order 2 + diffraction
     (``extended_profile``, default the same): confusion of tracer class vs label, range errors on
     the placements the extended profile held out; writes replica.json (order 1 at the top level
@@ -184,7 +201,7 @@ def replica_to_dir(data: str | Path, profile_name: str, out: Path, *, seed: int 
 
     profile = get_profile(profile_name)
     ext = get_profile(extended_profile) if extended_profile else profile
-    both = side_by_side(data, profile, ext, seed=seed, split=split)
+    both = side_by_side(data, profile, ext, seed=seed, split=split, realisations=realisations)
     out.mkdir(parents=True, exist_ok=True)
     runs = {"order 1": both["order1"], "order 2 + diffraction": both["order2_diffraction"]}
     fig = write_replica_figure(runs, out)
@@ -195,3 +212,21 @@ def replica_to_dir(data: str | Path, profile_name: str, out: Path, *, seed: int 
     summary = dict(orders["order1"]) | {"orders": orders, "split": both["split"], "figures": [fig.name]}
     _atomic_json(summary, out / "replica.json")
     return summary
+
+
+def realisation_lines(order: dict[str, Any]) -> list[str]:
+    """Lines of the KS / W₁ spread over realisations of one order of the replica (none if not run)."""
+    r = order.get("realisations")
+    if not r:
+        return []
+    lines = [f"  over {r['count']} seeds ({r['seeds'][0]}..{r['seeds'][1]}): KS median [5 %, 95 %], "
+             "model vs model, predictive; W1 median [m]"]  # fmt: skip
+    for name, v in r["labels"].items():
+        k, n = v["ks"], v["ks_model_vs_model"]
+        lines.append(
+            f"  {name:<9} KS {k['median']:.3f} [{k['p05']:.3f}, {k['p95']:.3f}] (≤ 0.30 in "
+            f"{v['ks_at_most_0_30']:.0%}), model vs model {n['median']:.3f} "
+            f"[{n['p05']:.3f}, {n['p95']:.3f}], "
+            f"predictive {v['ks_predictive']:.3f}; W1 {v['wasserstein_m']['median']:.3f}"
+        )
+    return lines
