@@ -441,7 +441,7 @@ def gather(idx, k, skip, meas, var, sc):
     return Measurement(sc.ys, sc.vs, sc.auxs, q)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def robust_range_update(
     mdl, xp, P, meas, settings, p_soft, p_hard, rp, force_open, x_out, P_out, nu, status, weight, sc, work
 ):
