@@ -30,8 +30,8 @@ Building blocks of a strategy (:class:`RobustStrategy`), applied to each UWB cyc
    c = 2.385 (95 % efficiency). IRLS starts from the plain least-squares iterate. The line search works on the
    surrogate with the weights fixed, which majorises the robust cost
    ``Γ_ρ = Σ 2ρ(e_l) + (x − x⁻)ᵀP⁻⁻¹(x − x⁻)``, so every accepted step decreases Γ_ρ; the loop stops when
-   Γ_ρ's relative decrease is below ``tol``. The posterior covariance (Joseph form) is linearised
-   at the final iterate with the final weights.
+   Γ_ρ's relative decrease is below ``tol``. The posterior covariance (the IEKF's, in information
+   form) is linearised at the final iterate with the final weights.
 
 Diagnostics: every range row gets a status (:class:`RangeStatus`) and an effective weight
 ``R_l / R_l,eff`` (1 = used as is, 0 = rejected); every update reports how many ranges it rejected
