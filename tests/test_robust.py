@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 import pytest
+from numba import njit
 from scipy import stats
 
 from forktrack.errors import DataError, ForktrackError
@@ -24,10 +25,11 @@ from forktrack.estimation import (
     run_locator,
 )
 from forktrack.estimation import observations as obs
-from forktrack.estimation.iekf import IekfSettings, Measurement, make_work
-from forktrack.estimation.models import registry
+from forktrack.estimation.iekf import IekfSettings, Measurement, make_work, resolve_model
+from forktrack.estimation.models import builtin_aux, registry
 from forktrack.estimation.robust import (
     RobustParams,
+    deletion_outlier,
     irls_range_kernel_coded,
     irls_rho2,
     irls_weight,
@@ -405,3 +407,51 @@ def test_short_scenario_a_campaign_mitigated_uwb_beats_unmitigated():
     scr = sr.screening_summary("uwb+nlos")
     assert scr["nlos_hard_caught_fraction"] > 0.9 and scr["los_caught_fraction"] < 0.1
     assert sr.screening_summary("uwb") is None
+
+
+@njit(cache=False)
+def _deletion_statistic(table, code, consts, y, var, aux, m, x_hat, P_hat):
+    mdl = resolve_model(table, code, consts, x_hat.shape[0])
+    h = np.zeros(m)
+    H = np.zeros((m, x_hat.shape[0]))
+    mdl.fn(x_hat, m, aux, mdl.consts, h, H)
+    return deletion_outlier(mdl, y, var, m, h, H, P_hat)
+
+
+def _map_cost(x, x_prior, P_prior, y, var, lin_H):
+    e = y - lin_H @ x
+    d = x - x_prior
+    return float(e @ (e / var) + d @ np.linalg.solve(P_prior, d))
+
+
+def test_deletion_statistic_is_the_cost_reduction_of_leaving_a_measurement_out():
+    """For a linear model the leave-one-out test's closed form D_l = ê_l²/(R_l − H_l P̂ H_lᵀ) at the
+    all-measurements solution equals Γ − Γ₋ₗ, the drop of the minimum MAP cost when measurement l
+    is left out — each minimum found here by its own update (a linear h: the IEKF is exact)."""
+    rng = np.random.default_rng(5)
+    m = 5
+    lin_H = np.zeros((m, 8))
+    lin_H[:, :2] = rng.normal(size=(m, 2))
+    lin_H[:, 4] = rng.normal(size=m)
+    x_prior = rng.normal(size=8)
+    A = rng.normal(size=(8, 8))
+    P_prior = A @ A.T + np.eye(8)
+    var = rng.uniform(0.05, 0.3, m)
+    y = lin_H @ (x_prior + rng.normal(size=8)) + rng.normal(0, 0.2, m)
+    y[3] += 4.0  # one gross outlier: the largest statistic
+    code = int(obs.ObsKind.LINEAR)
+    full = iekf_update(x_prior, P_prior, y, var, code, lin_H=lin_H, tol=1e-12)
+    gam = _map_cost(full.x, x_prior, P_prior, y, var, lin_H)
+    drops = []
+    for leave in range(m):
+        keep = np.arange(m) != leave
+        sub = iekf_update(x_prior, P_prior, y[keep], var[keep], code, lin_H=lin_H[keep], tol=1e-12)
+        drops.append(gam - _map_cost(sub.x, x_prior, P_prior, y[keep], var[keep], lin_H[keep]))
+    aux, consts = builtin_aux(code, m, lin_H=lin_H)
+    table = registry.model_table()
+    best_l, best = _deletion_statistic(
+        table, code, np.ascontiguousarray(consts, float), y, var, np.ascontiguousarray(aux, float), m,
+        full.x, full.P,
+    )  # fmt: skip
+    assert best_l == int(np.argmax(drops)) == 3
+    assert best == pytest.approx(max(drops), rel=1e-8)
