@@ -14,6 +14,7 @@ links/s on one core (best of the repeats, JIT warm-up excluded) for the brute-fo
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -23,8 +24,8 @@ import numpy as np
 from forktrack.buildings.warehouse import WarehouseSpec, generate_layout
 from forktrack.commands.warehouse import write_warehouse
 from forktrack.scenario import load_scenario
-from forktrack.scene import trace_links
-from forktrack.scene.grid import build_grid, trace_links_grid
+from forktrack.scene import LinkTrace, trace_links
+from forktrack.scene.grid_tracer import bins_for, clear_cache, trace_index
 from forktrack.simulation import anchors_of, scene_of
 from forktrack.streams import LINK_CLASS_NAMES
 
@@ -40,11 +41,22 @@ def aisle_tags(spec: WarehouseSpec, step_m: float) -> np.ndarray:
     return np.column_stack([x.ravel(), y.ravel(), np.full(x.size, 1.5)])
 
 
+def timed(fn, tags: np.ndarray, repeats: int):
+    """(result, best wall time [s], best CPU time of this process [s]) over ``repeats`` calls."""
+    fn(tags[:10])  # JIT warm-up (numba cache) and the per-anchor tables
+    wall = cpu = np.inf
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        out = fn(tags)
+        wall, cpu = min(wall, time.perf_counter() - t0), min(cpu, time.process_time() - c0)
+    return out, wall, cpu
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--step", type=float, default=0.5, help="tag spacing along the aisles [m]")
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--cell", type=float, default=2.0, help="grid cell [m]")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--brute-repeats", type=int, default=1, help="repeats of the (slow) brute-force tracer")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "w.yaml"
@@ -56,29 +68,38 @@ def main() -> None:
     anchors = anchors_of(scn).positions()
     tags = aisle_tags(WarehouseSpec(**SPEC), args.step)
     print(f"warehouse: {info['racks']} rack boxes, {info['faces']} faces, {len(anchors)} anchors "
-          f"(generated and validated in {t_gen:.1f} s)")  # fmt: skip
+          f"(generated and validated in {t_gen:.1f} s); load average {os.getloadavg()[0]:.1f}")  # fmt: skip
     n = tags.shape[0] * anchors.shape[0]
+    trace_index(scene)  # compile
+    clear_cache()
     t0 = time.perf_counter()
-    grid = build_grid(scene, args.cell)
-    print(f"grid: {grid.nx} x {grid.ny} cells of {args.cell:g} m built in {time.perf_counter() - t0:.3f} s")
+    index = trace_index(scene)
+    t_index = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    bins_for(scene, anchors, 30.0)
+    t_bins = time.perf_counter() - t0
+    g = index.grid
+    print(f"index: {g.nx} x {g.ny} cells of {g.cell_m:g} m, {index.planes.offset.shape[0]} mirror planes, "
+          f"built in {t_index:.3f} s; per-anchor tables in {t_bins:.3f} s (once per anchor set)")  # fmt: skip
     results = {}
     tracers = {
-        "brute-force": lambda t: trace_links(scene, t, anchors, max_range_m=30.0),
-        "grid": lambda t: trace_links_grid(scene, t, anchors, max_range_m=30.0, grid=grid),
-    }
-    for label, fn in tracers.items():
-        fn(tags[:10])  # JIT warm-up
-        best = np.inf
-        for _ in range(args.repeats):
-            t0 = time.perf_counter()
-            results[label] = fn(tags)
-            best = min(best, time.perf_counter() - t0)
-        tr = results[label]
+        "brute-force": (lambda t: trace_links(scene, t, anchors, max_range_m=30.0, tracer="brute_force"),
+                        args.brute_repeats),
+        "grid": (lambda t: trace_links(scene, t, anchors, max_range_m=30.0, tracer="grid"), args.repeats),
+    }  # fmt: skip
+    for label, (fn, repeats) in tracers.items():
+        tr, wall, cpu = timed(fn, tags, repeats)
+        results[label] = tr
         mix = ", ".join(f"{c} {f:.1%}" for c, f in zip(LINK_CLASS_NAMES, tr.class_counts() / n, strict=True))
-        print(f"{label} tracer: {n} links in {best:.2f} s = {n / best:,.0f} links/s (one core); {mix}")
+        print(f"{label} tracer: {n} links in {wall:.3f} s wall = {n / wall:,.0f} links/s; CPU {cpu:.3f} s = "
+              f"{n / cpu:,.0f} links/s (one core); {mix}")  # fmt: skip
     a, b = results["brute-force"], results["grid"]
-    same = np.array_equal(a.link_class, b.link_class) and np.array_equal(a.path_m, b.path_m, equal_nan=True)
-    print(f"grid output identical to brute force: {same}")
+    same = all(
+        np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True)
+        for f in LinkTrace.__dataclass_fields__
+    )
+    print(f"grid output identical to brute force (every LinkTrace field): {same}; "
+          f"load average {os.getloadavg()[0]:.1f}")  # fmt: skip
 
 
 if __name__ == "__main__":

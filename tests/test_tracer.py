@@ -188,7 +188,7 @@ def test_obstacle_blocking_every_bounce_is_out():
 
 def test_path_longer_than_max_range_is_out():
     cls, d, path, crossed, _ = one(build_scene([], []), [0, 0, 1.5], [15, 0, 1.5])
-    assert cls == OUT and d == 15.0 and math.isnan(path) and crossed == 0.0
+    assert cls == OUT and d == 15.0 and math.isnan(path) and math.isnan(crossed)  # not traced
     assert one(build_scene([], []), [0, 0, 1.5], [15, 0, 1.5], max_range_m=16.0)[0] == LOS
     scene = build_scene([NORTH_WALL], [BLOCKER])  # bounce path √101 ≈ 10.05
     assert one(scene, TAG, ANCHOR[0], max_range_m=10.0)[0] == OUT
@@ -295,6 +295,9 @@ def test_crossed_length_matches_brute_force_sampling():
     u = (np.arange(k) + 0.5) / k
     for i in range(tags.shape[0]):
         for j in range(BUILDING_ANCHORS.shape[0]):
+            if tr.distance_m[i, j] > 25.0:  # beyond range: not traced
+                assert np.isnan(tr.crossed_m[i, j])
+                continue
             pts = tags[i] + u[:, None] * (BUILDING_ANCHORS[j] - tags[i])
             est = _inside_any(scene, pts).mean() * tr.distance_m[i, j]
             assert abs(est - tr.crossed_m[i, j]) < 12 * tr.distance_m[i, j] / k, (i, j)

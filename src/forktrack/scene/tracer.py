@@ -34,7 +34,8 @@ diffraction the rule above (shortest clear single bounce) is kept unchanged; its
 reported but does not rank.
 
 **Range.** Any link whose path length exceeds ``max_range_m`` is OUT (path NaN). Since a bounce
-path is never shorter than d, a link with d > max_range_m is OUT without a bounce search.
+path is never shorter than d, a link with d > max_range_m is OUT and not traced at all: its
+``crossed_m`` is NaN too (in a large hall most links are beyond range).
 """
 
 from __future__ import annotations
@@ -50,12 +51,8 @@ from numba import njit
 from forktrack.scene.building import Scene
 from forktrack.scene.clip import EPS_BOUNCE_M, clear_span, direct_crossings
 from forktrack.scene.geodesic import anchor_tail, best_geodesic, visible_corners
-from forktrack.scene.paths import (
-    best_double_reflection,
-    front_distances,
-    reflection_loss_db,
-    wavelength_m,
-)
+from forktrack.scene.image import bounce_loss_db, face_bounce
+from forktrack.scene.paths import best_double_reflection, front_distances, wavelength_m
 from forktrack.streams import LinkClass
 
 #: DW1000 channel 5 centre frequency [Hz] (the Pozyx default, as the paper's set-up)
@@ -64,6 +61,10 @@ DEFAULT_FREQUENCY_HZ = 6.4896e9
 CONCRETE_PERMITTIVITY = 5.24
 #: which path of the extended search decides: the strongest, or the first to arrive (shortest)
 PATH_RULES = ("strongest", "first")
+#: which kernel traces: chosen by scene size, every face and prism per link, or the grid tracer
+TRACERS = ("auto", "brute_force", "grid")
+#: ``tracer="auto"`` uses the grid tracer from this many faces on (paper halls have < 100)
+GRID_MIN_FACES = 400
 
 _LOS = np.int8(LinkClass.LOS)
 _SOFT = np.int8(LinkClass.NLOS_SOFT)
@@ -125,7 +126,7 @@ class LinkTrace:
     link_class: np.ndarray  #: (N, M) int8 :class:`LinkClass` codes
     distance_m: np.ndarray  #: (N, M) direct 3-D tag–anchor distance [m]
     path_m: np.ndarray  #: (N, M) propagation path length [m]; NaN for OUT
-    crossed_m: np.ndarray  #: (N, M) 3-D length of the direct segment inside obstacles [m]
+    crossed_m: np.ndarray  #: (N, M) 3-D length of the direct segment inside obstacles [m]; NaN beyond range
     bounce_xy: np.ndarray  #: (N, M, 2) first interaction point [m] for NLOS-hard, NaN otherwise
     path_kind: np.ndarray | None = None  #: (N, M) int8 :class:`PathKind` codes
     loss_db: np.ndarray | None = None  #: (N, M) interaction loss of the path [dB]; NaN for OUT
@@ -146,30 +147,11 @@ class LinkTrace:
 
 @njit(cache=True)
 def _candidates(fc, tx, ty, tz, ax, ay, az, max_range, cl, cq):
-    """Image-method bounce candidates on every face: writes path lengths to ``cl`` (inf when the
-    face gives none or the path exceeds ``max_range``) and bounce points (x, y, z) to ``cq``."""
-    dz = az - tz
+    """Image-method bounce candidates on every face (:func:`~forktrack.scene.image.face_bounce`):
+    writes path lengths to ``cl`` (inf when the face gives none or the path exceeds
+    ``max_range``) and bounce points (x, y, z) to ``cq``."""
     for f in range(fc.shape[0]):
-        cl[f] = np.inf
-        p0x, p0y, nx, ny = fc[f, 0], fc[f, 1], fc[f, 4], fc[f, 5]
-        d_t = (tx - p0x) * nx + (ty - p0y) * ny
-        d_a = (ax - p0x) * nx + (ay - p0y) * ny
-        if d_t <= 0.0 or d_a <= 0.0:
-            continue
-        s = d_t / (d_t + d_a)
-        ix = ax - 2.0 * d_a * nx
-        iy = ay - 2.0 * d_a * ny
-        qx = tx + s * (ix - tx)
-        qy = ty + s * (iy - ty)
-        ex, ey = fc[f, 2] - p0x, fc[f, 3] - p0y
-        w = ((qx - p0x) * ex + (qy - p0y) * ey) / (ex * ex + ey * ey)
-        qz = tz + s * dz
-        if w < 0.0 or w > 1.0 or qz < 0.0 or qz > fc[f, 6]:
-            continue
-        length = math.sqrt((ix - tx) ** 2 + (iy - ty) ** 2 + dz * dz)
-        if length <= max_range:
-            cl[f] = length
-            cq[f, 0], cq[f, 1], cq[f, 2] = qx, qy, qz
+        cl[f], cq[f, 0], cq[f, 1], cq[f, 2] = face_bounce(fc, f, tx, ty, tz, ax, ay, az, max_range)
 
 
 @njit(cache=True)
@@ -188,16 +170,6 @@ def _best_bounce(pr, fc, tx, ty, tz, ax, ay, az, max_range, cl, cq):
         if _legs_clear(pr, tx, ty, tz, cq[best, 0], cq[best, 1], cq[best, 2], ax, ay, az):
             return best
         cl[best] = np.inf
-
-
-@njit(cache=True)
-def _single_loss(fc, f, tx, ty, tz, ax, ay, az, length, cq, opts):
-    """Fresnel loss [dB] of the single bounce on face f (bounce point ``cq[f]``, length L)."""
-    d_t = (tx - fc[f, 0]) * fc[f, 4] + (ty - fc[f, 1]) * fc[f, 5]
-    h1 = math.hypot(cq[f, 0] - tx, cq[f, 1] - ty)
-    h_tot = math.sqrt(max(length * length - (az - tz) ** 2, 0.0))
-    cos_t = d_t / h1 * h_tot / length if h1 > 0.0 else 1.0
-    return reflection_loss_db(cos_t, opts.permittivity)
 
 
 @njit(cache=True)
@@ -223,7 +195,7 @@ def _strongest(pr, fc, fprism, graph, tag, anc, i, j, opts, cl, cq, best, scratc
     for f in range(fc.shape[0]):
         if not cl[f] < np.inf:
             continue
-        loss = _single_loss(fc, f, tx, ty, tz, ax, ay, az, cl[f], cq, opts)
+        loss = bounce_loss_db(fc, f, tx, ty, tz, az, cl[f], cq[f, 0], cq[f, 1], opts.permittivity)
         metric = 20.0 * math.log10(cl[f]) + opts.loss_weight * loss
         if metric < best_m and _legs_clear(pr, tx, ty, tz, cq[f, 0], cq[f, 1], cq[f, 2], ax, ay, az):
             best_m, kind = metric, _K_R1
@@ -260,7 +232,8 @@ def _indirect(pr, fc, fprism, graph, tag, anc, i, j, opts, cl, cq, best, scratch
     if f < 0:
         return _K_NONE
     best[1], best[3], best[4] = cl[f], cq[f, 0], cq[f, 1]
-    best[2] = _single_loss(fc, f, tag[0], tag[1], tag[2], anc[0], anc[1], anc[2], cl[f], cq, opts)
+    tx, ty, tz = tag[0], tag[1], tag[2]
+    best[2] = bounce_loss_db(fc, f, tx, ty, tz, anc[2], cl[f], cq[f, 0], cq[f, 1], opts.permittivity)
     return _K_R1
 
 
@@ -290,9 +263,8 @@ def _trace_kernel(pr, fc, fprism, graph, tags, anchors, opts, cls, dist, path, c
         for j in range(anchors.shape[0]):
             ax, ay, az = anchors[j, 0], anchors[j, 1], anchors[j, 2]
             d = math.sqrt((ax - tx) ** 2 + (ay - ty) ** 2 + (az - tz) ** 2)
-            n, last, total = direct_crossings(pr, tx, ty, tz, ax, ay, az, tin, tout)
             dist[i, j] = d
-            crossed[i, j] = total
+            crossed[i, j] = np.nan
             path[i, j] = np.nan
             loss[i, j] = np.nan
             pts[i, j, :] = np.nan
@@ -300,6 +272,8 @@ def _trace_kernel(pr, fc, fprism, graph, tags, anchors, opts, cls, dist, path, c
             kind[i, j] = _K_NONE
             if d > opts.max_range_m:
                 continue
+            n, last, total = direct_crossings(pr, tx, ty, tz, ax, ay, az, tin, tout)
+            crossed[i, j] = total
             if n == 0 or (n == 1 and last <= opts.soft_max_thickness_m):
                 cls[i, j] = _LOS if n == 0 else _SOFT
                 kind[i, j] = _K_DIRECT
@@ -345,6 +319,17 @@ def _options(soft, max_range, max_bounces, diffraction, frequency_hz, permittivi
                         wavelength_m(frequency_hz), float(permittivity), weight)  # fmt: skip
 
 
+def _use_grid(scene: Scene, tracer: str, max_bounces: int, diffraction: bool) -> bool:
+    if tracer not in TRACERS:
+        raise ValueError(f"tracer must be one of {TRACERS}, got {tracer!r}")
+    paper_model = max_bounces == 1 and not diffraction
+    if tracer == "grid" and not paper_model:
+        raise ValueError("tracer 'grid' supports max_bounces=1 without diffraction only")
+    if tracer == "grid" and scene.n_prisms == 0:
+        return False  # nothing to index: every link is LOS or out of range either way
+    return tracer == "grid" or (tracer == "auto" and paper_model and scene.n_faces >= GRID_MIN_FACES)
+
+
 def trace_links(
     scene: Scene,
     tag_xyz: np.ndarray,
@@ -357,6 +342,7 @@ def trace_links(
     frequency_hz: float = DEFAULT_FREQUENCY_HZ,
     permittivity: float = CONCRETE_PERMITTIVITY,
     path_rule: str = "strongest",
+    tracer: str = "auto",
 ) -> LinkTrace:
     """Classify every (tag position, anchor) link and compute its path length.
 
@@ -367,11 +353,26 @@ def trace_links(
     searched; ``frequency_hz`` (carrier, for the knife-edge loss) and ``permittivity`` (ε_r of
     every face, for the Fresnel loss) set the interaction losses; ``path_rule`` ("strongest" or
     "first") says which path of the extended search wins. Rules and equations: module docstring.
+
+    ``tracer`` picks the kernel; both give bit-identical results. "brute_force" visits every
+    prism and face per link; "grid" (:mod:`forktrack.scene.grid_tracer`) visits only those near
+    the link and supports the paper's model only (``max_bounces=1``, no diffraction);
+    "auto" takes the grid from :data:`GRID_MIN_FACES` faces on when the options allow it.
     """
     tags = _as_points(tag_xyz, "tag_xyz", allow_single=True)
     anchors = _as_points(anchors_xyz, "anchors_xyz", allow_single=False)
     opts = _options(soft_max_thickness_m, max_range_m, max_bounces, diffraction, frequency_hz, permittivity,
                     path_rule)  # fmt: skip
+    if _use_grid(scene, tracer, max_bounces, diffraction):
+        from forktrack.scene.grid_tracer import grid_trace
+
+        cls, dist, path, crossed, kind, loss, pts = grid_trace(
+            scene, tags, anchors, opts.soft_max_thickness_m, opts.max_range_m, opts.permittivity
+        )
+        return LinkTrace(
+            link_class=cls, distance_m=dist, path_m=path, crossed_m=crossed, bounce_xy=pts[..., 0:2],
+            path_kind=kind, loss_db=loss, second_xy=pts[..., 2:4],
+        )  # fmt: skip
     n, m = tags.shape[0], anchors.shape[0]
     cls = np.empty((n, m), dtype=np.int8)
     kind = np.empty((n, m), dtype=np.int8)
