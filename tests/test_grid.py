@@ -2,14 +2,18 @@
 
 import numpy as np
 import pytest
+import yaml
 
 from forktrack.buildings.warehouse import WarehouseSpec, generate_layout
+from forktrack.commands.warehouse import write_warehouse
+from forktrack.errors import ScenarioError
 from forktrack.scenario import load_scenario
 from forktrack.scene import build_scene, trace_links
 from forktrack.scene.grid import build_grid
 from forktrack.scene.grid_tracer import trace_index
 from forktrack.scene.mirrors import mirror_planes
-from forktrack.simulation import anchors_of, scene_of
+from forktrack.scene.tracer import GRID_MIN_FACES
+from forktrack.simulation import anchors_of, scene_of, simulate_run
 from forktrack.streams import LinkClass
 
 FIELDS = ("link_class", "distance_m", "path_m", "crossed_m", "bounce_xy", "path_kind", "loss_db", "second_xy")
@@ -126,3 +130,39 @@ def test_mirror_planes_group_coplanar_faces():
     assert mp.offset.shape[0] < scene.n_faces / 5
     flush = trace_index(scene).flush
     assert 0.3 < np.mean(flush >= 0) < 0.9  # pallets of a bay stand against each other
+
+
+def _small_warehouse_file(tmp_path, tracer=None):
+    path = tmp_path / "w.yaml"
+    spec = {"length_m": 50, "width_m": 30, "aisles": 4, "dock_depth_m": 8, "granularity": "pallet"}
+    write_warehouse(
+        path, spec, {"placement": "grid", "grid": (4, 2)}, {"trucks": 2}, max_range_m=30.0, name="w"
+    )
+    if tracer is not None:
+        data = yaml.safe_load(path.read_text())
+        data["scene"] = {"tracer": tracer}
+        path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_simulated_warehouse_runs_are_the_same_with_either_tracer(tmp_path):
+    """The simulator picks the grid on a warehouse (auto) and its ranges are the brute force's."""
+    auto = load_scenario(_small_warehouse_file(tmp_path))
+    assert scene_of(auto.scenario).n_faces >= GRID_MIN_FACES
+    (tmp_path / "b").mkdir()
+    brute = load_scenario(_small_warehouse_file(tmp_path / "b", "brute_force"))
+    a, b = simulate_run(auto, 7), simulate_run(brute, 7)
+    assert a.ranges.range_m.shape[0] > 100 and np.any(a.ranges.link_class == LinkClass.NLOS_HARD)
+    for name in ("range_m", "link_class", "t_s"):
+        assert np.array_equal(getattr(a.ranges, name), getattr(b.ranges, name)), name
+
+
+def test_grid_tracer_key_rejects_the_extended_search(tmp_path):
+    path = _small_warehouse_file(tmp_path, "grid")
+    data = yaml.safe_load(path.read_text())
+    data["scene"]["max_bounces"] = 2
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path, check_route=False)
+    msg = str(info.value)
+    assert "scene" in msg and "tracer 'grid' supports max_bounces: 1" in msg and "\n" not in msg

@@ -241,6 +241,14 @@ class SceneOptions(_Model):
     frequency_ghz: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = 6.4896
     relative_permittivity: Annotated[float, Field(ge=1, le=100, allow_inf_nan=False)] = 5.24
     path_rule: Literal["strongest", "first"] = "strongest"
+    #: which kernel traces (same results): by scene size, brute force, or the grid (paper model only)
+    tracer: Literal["auto", "brute_force", "grid"] = "auto"
+
+    @model_validator(mode="after")
+    def _grid_supports_the_paper_model(self) -> SceneOptions:
+        if self.tracer == "grid" and (self.max_bounces != 1 or self.diffraction):
+            raise ValueError("tracer 'grid' supports max_bounces: 1 without diffraction only (use auto)")
+        return self
 
     def trace_kwargs(self) -> dict:
         """Keyword arguments of :func:`forktrack.scene.trace_links` for these options."""
@@ -250,6 +258,7 @@ class SceneOptions(_Model):
             "frequency_hz": self.frequency_ghz * 1e9,
             "permittivity": self.relative_permittivity,
             "path_rule": self.path_rule,
+            "tracer": self.tracer,
         }
 
 
