@@ -211,7 +211,7 @@ def _best_bounce(pr, fc, index, ab, ws, q, j, planes, n_planes, tag, anc, max_ra
 
     A prism that blocks a leg is a proof, so the likely blockers are tried first on every
     candidate: the prism flush against its face, anchor j's last Q → A blocker from this face
-    (``face_hint``, updated) and this tag's last T → Q blocker (``tag_hint``). The survivors,
+    (``face_hint``, updated) and the last T → Q blocker found (``tag_hint``). The survivors,
     in (L, face) order, get the full tests: Q → A through the anchor's bins, T → Q through the
     grid; the first clear one wins, as the brute force's first minimum."""
     g, mp, flush = index
@@ -264,9 +264,9 @@ def _grid_kernel(pr, fc, index, ab, ws, tags, anchors, soft, max_range, permitti
     cand = np.empty((fc.shape[0], 5))
     face_hint = np.full((m, fc.shape[0]), -1, np.int64)
     q = 0
+    tag_hint = -1  # kept from tag to tag: consecutive positions of a route share their blockers
     for i in range(tags.shape[0]):
         tx, ty, tz = tags[i, 0], tags[i, 1], tags[i, 2]
-        tag_hint = -1
         for j in range(m):
             ax, ay, az = anchors[j, 0], anchors[j, 1], anchors[j, 2]
             d = math.sqrt((ax - tx) ** 2 + (ay - ty) ** 2 + (az - tz) ** 2)

@@ -63,8 +63,8 @@ CONCRETE_PERMITTIVITY = 5.24
 PATH_RULES = ("strongest", "first")
 #: which kernel traces: chosen by scene size, every face and prism per link, or the grid tracer
 TRACERS = ("auto", "brute_force", "grid")
-#: ``tracer="auto"`` uses the grid tracer from this many faces on (paper halls have < 100)
-GRID_MIN_FACES = 400
+#: ``tracer="auto"`` uses the grid tracer from this many faces on (the paper's halls: 36 and 16)
+GRID_MIN_FACES = 100
 
 _LOS = np.int8(LinkClass.LOS)
 _SOFT = np.int8(LinkClass.NLOS_SOFT)
