@@ -221,7 +221,7 @@ def test_scene_keys_reach_the_tracer(write_scenario, scenario_dict):
     path = write_scenario(scenario_dict)
     kw = load_scenario(path, check_route=False).scenario.scene.trace_kwargs()
     assert kw == {"max_bounces": 2, "diffraction": True, "frequency_hz": 3.9936e9, "permittivity": 5.24,
-                  "path_rule": "strongest"}  # fmt: skip
+                  "path_rule": "strongest", "tracer": "auto"}  # fmt: skip
     report = link_report(str(path), 5.0, 4.0)
     assert {a["class"] for a in report["anchors"]} <= {"los", "nlos_soft", "nlos_hard", "out"}
 

@@ -51,7 +51,7 @@ from numba import njit
 from forktrack.scene.building import Scene
 from forktrack.scene.clip import EPS_BOUNCE_M, clear_span, direct_crossings
 from forktrack.scene.geodesic import anchor_tail, best_geodesic, visible_corners
-from forktrack.scene.image import bounce_loss_db, face_bounce
+from forktrack.scene.image import bounce_loss_db
 from forktrack.scene.paths import best_double_reflection, front_distances, wavelength_m
 from forktrack.streams import LinkClass
 
@@ -147,11 +147,34 @@ class LinkTrace:
 
 @njit(cache=True)
 def _candidates(fc, tx, ty, tz, ax, ay, az, max_range, cl, cq):
-    """Image-method bounce candidates on every face (:func:`~forktrack.scene.image.face_bounce`):
-    writes path lengths to ``cl`` (inf when the face gives none or the path exceeds
-    ``max_range``) and bounce points (x, y, z) to ``cq``."""
+    """Image-method bounce candidates on every face: writes path lengths to ``cl`` (inf when the
+    face gives none or the path exceeds ``max_range``) and bounce points (x, y, z) to ``cq``.
+
+    The same operations as :func:`~forktrack.scene.image.face_bounce` (the grid tracer's), written
+    out: calling the inlined function here made this loop 35 % slower (scenario A, 2026-12-16).
+    Keep both in step; ``tests/test_grid.py`` checks that the tracers agree bit for bit."""
+    dz = az - tz
     for f in range(fc.shape[0]):
-        cl[f], cq[f, 0], cq[f, 1], cq[f, 2] = face_bounce(fc, f, tx, ty, tz, ax, ay, az, max_range)
+        cl[f] = np.inf
+        p0x, p0y, nx, ny = fc[f, 0], fc[f, 1], fc[f, 4], fc[f, 5]
+        d_t = (tx - p0x) * nx + (ty - p0y) * ny
+        d_a = (ax - p0x) * nx + (ay - p0y) * ny
+        if d_t <= 0.0 or d_a <= 0.0:
+            continue
+        s = d_t / (d_t + d_a)
+        ix = ax - 2.0 * d_a * nx
+        iy = ay - 2.0 * d_a * ny
+        qx = tx + s * (ix - tx)
+        qy = ty + s * (iy - ty)
+        ex, ey = fc[f, 2] - p0x, fc[f, 3] - p0y
+        w = ((qx - p0x) * ex + (qy - p0y) * ey) / (ex * ex + ey * ey)
+        qz = tz + s * dz
+        if w < 0.0 or w > 1.0 or qz < 0.0 or qz > fc[f, 6]:
+            continue
+        length = math.sqrt((ix - tx) ** 2 + (iy - ty) ** 2 + dz * dz)
+        if length <= max_range:
+            cl[f] = length
+            cq[f, 0], cq[f, 1], cq[f, 2] = qx, qy, qz
 
 
 @njit(cache=True)
