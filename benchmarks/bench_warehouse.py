@@ -5,10 +5,12 @@ Geometry (docs/warehouse.md): a 120 m × 60 m hall, 10 reach-truck aisles (3.05 
 32 anchors on an 8 × 4 grid above the aisles at 8 m, max range 30 m. Tags at 1.5 m on the aisle
 centre lines and the dock zone, on a 0.5 m spacing along x.
 
-Prints the face count, the time to generate and validate the scenario, and the link tracer's
-links/s on one core (best of the repeats, JIT warm-up excluded) for the brute-force tracer of
-``forktrack.scene`` — every link visits every prism — and for the uniform-grid tracer of
-``forktrack.scene.grid`` (same output, checked here), with the link-class mix.
+Prints the face count, the time to generate and validate the scenario and to build the grid
+tracer's index and per-anchor tables (both cached afterwards), and the link tracer's links/s (best
+of the repeats, JIT warm-up excluded; wall time and this process's CPU time, which is the one-core
+figure on a shared machine) for the brute-force tracer — every link visits every prism and face —
+and the grid tracer of ``forktrack.scene.grid_tracer`` (docs/tracer-grid.md), with the link-class
+mix and whether every ``LinkTrace`` field is identical.
 """
 
 from __future__ import annotations
