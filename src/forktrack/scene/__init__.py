@@ -3,7 +3,9 @@
 Frames and units: world x, y on the floor, z up, metres (docs/conventions.md). See
 :mod:`forktrack.scene.building` for the prism geometry and :mod:`forktrack.scene.tracer` for the
 link classification rules and equations, :mod:`forktrack.scene.paths` for the paths beyond one
-bounce (second-order reflections, edge diffraction) and their losses.
+bounce (second-order reflections, edge diffraction) and their losses, and
+:mod:`forktrack.scene.grid_tracer` for the same rules at warehouse scale (``trace_links(...,
+tracer="auto" | "brute_force" | "grid")``, docs/tracer-grid.md).
 """
 
 from forktrack.scene.building import BOX, FACE_COLUMNS, PRISM_COLUMNS, WALL, Scene, build_scene

@@ -1,27 +1,31 @@
 """The grid tracer: the link tracer's rules of :mod:`forktrack.scene.tracer` at warehouse scale.
 
-Same classes, lengths, bounce points and losses as the brute-force kernel (paper §3: LOS,
-NLOS-soft, single specular bounce, OUT; ``max_bounces=1``, no diffraction — the extended search
-always runs brute force), but per link it visits only
+Same classes, lengths, crossed lengths, bounce points, path kinds and losses as the brute-force
+kernel, bit for bit (paper §3: LOS, NLOS-soft, single specular bounce, OUT; ``max_bounces=1``
+without diffraction only — the extended search always runs brute force). Units metres, world
+frame. Per link it visits only
 
-- the prisms of the grid cells along the direct segment (:func:`~forktrack.scene.grid.grid_crossings`),
-  for links within range only (a link with d > R is OUT untraced, as in the brute force);
-- for a blocked link, the mirror planes that face the anchor within range (listed once per anchor,
-  :func:`~forktrack.scene.mirrors.anchor_planes`) and on each plane only the faces around its
-  specular point (:func:`~forktrack.scene.mirrors.plane_bounces`), evaluated exactly, in increasing
-  (L, face index) as the brute force's first-minimum rule;
-- for each candidate, its legs T → Q and Q → A: first against the prism standing flush against
-  the bounce face (:func:`~forktrack.scene.grid.flush_neighbours`, which blocks most bounces on
-  the inner faces of a rack row), then through the grid cells from the tag's and the bounce
-  point's ends, stopping at the first blocker (:func:`~forktrack.scene.grid.grid_clear`).
+- nothing when d > R (OUT untraced, ``crossed_m`` NaN, as the brute force);
+- for the direct segment T → A, the prisms of the anchor's angular bin towards T that are no
+  farther from A than T (:mod:`forktrack.scene.anchor_bins`; the uniform grid of
+  :mod:`forktrack.scene.grid` when T is straight below A);
+- for a blocked link, the mirror planes that face the anchor within range (listed once per anchor
+  with the anchor's image, :func:`~forktrack.scene.mirrors.anchor_planes`) and on each only the
+  faces around its specular point (:func:`~forktrack.scene.mirrors.plane_bounces`), evaluated by
+  :func:`~forktrack.scene.image.face_bounce`;
+- for each candidate Q, the legs T → Q and Q → A against hint prisms first (the prism flush
+  against the face; the last Q → A blocker of this anchor and face; the last T → Q blocker),
+  since one blocking prism proves a leg blocked; the candidates left, in increasing
+  (L, face index) as the brute force's first minimum, walk Q → A through the anchor's bins and
+  T → Q through the grid from the tag, stopping at the first blocker
+  (:func:`~forktrack.scene.grid.grid_blocker`).
 
-Every prism test is the brute force's own clipping arithmetic, so the answers are bit-identical;
-the grid and planes only choose which tests are run. Cost per link: O(cells along the segment)
-for the direct path and O(planes facing the anchor + candidates) for a bounce search, instead of
-O(prisms) and O(faces).
+Every prism test is the brute force's own clipping arithmetic with the same arguments and every
+filter is conservative, so the structures only choose which tests run, never their answers.
 
-:class:`TraceIndex` (grid, planes, flush neighbours) is built once per scene geometry and kept
-in a small cache keyed by the prism table's bytes and the cell size.
+:class:`TraceIndex` (grid, planes, flush neighbours) is built once per scene geometry and the
+anchor bins once per anchor set and range; both are kept in a small cache keyed by the bytes of
+the prism table (and of the anchors).
 """
 
 from __future__ import annotations
