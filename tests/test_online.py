@@ -44,6 +44,8 @@ def test_online_matches_run_locator(run_b, config):
     np.testing.assert_array_equal(online.iterations, batch.iterations)
     for key in ("updates_uwb", "updates_imu", "updates_flow", "not_converged", "update_failed"):
         assert online.counts[key] == batch.counts[key], key
+    if "flow" in config:  # the same flow rows screened out as outliers (scenario-b's glossy strip)
+        assert online.counts["flow_outliers"] == batch.counts["flow_outliers"] > 0
 
 
 def test_online_init_late_and_unknown_anchor(run_b):

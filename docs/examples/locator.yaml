@@ -14,9 +14,14 @@ range_sigma_m: 0.1               # σ of one UWB range [m]
 imu_accel_sigma_mps2: 0.5        # σ of body specific force x/y [m/s²] (noise + unestimated bias)
 imu_yaw_sigma_rad: 0.01          # σ of the IMU yaw [rad]
 imu_gyro_sigma_radps: 0.002      # σ of gyro z [rad/s]
-flow_velocity_sigma_mps: 0.02    # σ of the flow camera's mean body velocity [m/s]
+flow_velocity_sigma_mps: 0.02    # σ_0 of the flow velocity, quality-independent [m/s]
 flow_yaw_rate_sigma_radps: 0.01  # σ of the flow sensor's yaw rate [rad/s]
 flow_min_quality: 1              # skip flow rows with quality below this (0..255)
+flow_angular_sigma_rad: 0.001    # σ of the flow angle at quality 255 [rad] (0: σ_0 alone)
+flow_quality_exponent: 1.0       # Var u = σ_0² + (σ_255 (255/q)^p h/Δt)²
+flow_distance_sigma_m: 0.002     # σ of the flow sensor's height (sonar) [m]
+flow_outlier_sigmas: 3.0         # flow outlier screen threshold [σ] (0: off)
+flow_outlier_max_accel_mps2: 1.5 # its allowance for true motion [m/s²]
 odom_speed_sigma_mps: 0.05       # σ of the wheel-odometry forward speed [m/s]
 odom_yaw_rate_sigma_radps: 0.02  # σ of the wheel-odometry yaw rate [rad/s]
 

@@ -70,13 +70,16 @@ class Param:
 
 SEARCH_SPACE: tuple[Param, ...] = (
     Param("range_sigma_m", "log", 0.03, 0.5),
-    Param("jerk_sigma", "log", 0.02, 2.0),
+    Param("jerk_sigma", "log", 0.02, 4.0),
+    Param("yaw_accel_density", "log", 1e-4, 1.0, sensor="imu"),
     Param("imu_accel_sigma_mps2", "log", 0.02, 2.0, sensor="imu"),
     Param("imu_yaw_sigma_rad", "log", 0.002, 0.3, sensor="imu"),
     Param("imu_gyro_sigma_radps", "log", 2e-4, 0.05, sensor="imu"),
-    Param("flow_velocity_sigma_mps", "log", 0.005, 0.3, sensor="flow"),
+    Param("flow_velocity_sigma_mps", "log", 0.001, 0.3, sensor="flow"),
     Param("flow_yaw_rate_sigma_radps", "log", 1e-3, 0.2, sensor="flow"),
+    Param("flow_angular_sigma_rad", "log", 2e-4, 5e-3, sensor="flow"),
     Param("flow_min_quality", "int", 1, 160, sensor="flow"),
+    Param("flow_outlier_sigmas", "float", 2.0, 8.0, sensor="flow"),
     Param("robust.huber_k", "float", 1.0, 4.0, robust_only=True),
     Param("robust.loo_probability", "prob", 1.0, 5.0, robust_only=True),
     Param("robust.gate_probability", "prob", 1.0, 5.0, robust_only=True),

@@ -72,6 +72,14 @@ _POSITIVE = (
     "range_bias_sigma_m",
 )
 
+_NON_NEGATIVE = (
+    "flow_angular_sigma_rad",
+    "flow_quality_exponent",
+    "flow_distance_sigma_m",
+    "flow_outlier_sigmas",
+    "flow_outlier_max_accel_mps2",
+)
+
 
 @dataclass(frozen=True)
 class LocatorConfig:
@@ -90,6 +98,16 @@ class LocatorConfig:
     #: (the simulated PX4Flow: 1e-3 rad · h / Δt · 255/q ≈ 0.013 m/s at h 0.5 m, 20 Hz, q 200)
     flow_yaw_rate_sigma_radps: float = 0.01  #: σ of integrated_zgyro / Δt [rad/s]
     flow_min_quality: int = 1  #: flow rows with quality below this are skipped (0 = failed)
+    #: σ_255 [rad] of the integrated flow angle at full quality: Var u = σ_0² + (σ_255 (255/q)^p
+    #: h/Δt)² with σ_0 = flow_velocity_sigma_mps (models/flow_quality.py); 0: σ_0 alone
+    flow_angular_sigma_rad: float = 1e-3
+    flow_quality_exponent: float = 1.0  #: p of the quality law (1: the simulated camera's 1/q)
+    flow_distance_sigma_m: float = 0.002  #: σ_h of the flow sensor's height (sonar) [m]: Var u_c
+    #: gains (u_c σ_h / h)²
+    #: flow outlier screen: reject a row beyond this many σ of its prediction from the last
+    #: accepted rows (plus the motion allowance below); 0: no screen (models/flow_quality.py)
+    flow_outlier_sigmas: float = 3.0
+    flow_outlier_max_accel_mps2: float = 1.5  #: largest acceleration change [m/s²] it allows
     odom_speed_sigma_mps: float = 0.05  #: σ of the odometry forward speed [m/s] (encoder noise
     #: plus a few % scale error at forklift speeds ≤ 2 m/s)
     odom_yaw_rate_sigma_radps: float = 0.02  #: σ of the odometry yaw rate [rad/s]
@@ -113,6 +131,9 @@ class LocatorConfig:
         for name in _POSITIVE:
             if not getattr(self, name) > 0:
                 raise ForktrackError(f"must be > 0, got {getattr(self, name)}", field=name)
+        for name in _NON_NEGATIVE:
+            if not getattr(self, name) >= 0:
+                raise ForktrackError(f"must be >= 0, got {getattr(self, name)}", field=name)
         if not self.range_bias_rw_density >= 0:
             reason = f"must be >= 0, got {self.range_bias_rw_density}"
             raise ForktrackError(reason, field="range_bias_rw_density")

@@ -48,6 +48,7 @@ from forktrack.estimation.locator import (
     with_range_bias,
 )
 from forktrack.estimation.models import ObsKind, flow_from_px4, registry
+from forktrack.estimation.models.flow_quality import FlowOutlierScreen, flow_velocity_variance
 from forktrack.estimation.models.odom import odom_rows
 from forktrack.estimation.motion import N_STATE, RANGE_BIAS, StateIndex
 from forktrack.estimation.robust import RangeStatus, robust_params
@@ -81,6 +82,7 @@ COUNT_KEYS = (
     "flow_rows",
     "flow_low_quality",
     "flow_rows_invalid",
+    "flow_outliers",
     "flow_before_init",
     "flow_clamped",
     "updates_uwb",
@@ -132,7 +134,7 @@ class OnlineLocator:
         self._imu_var = (
             np.array([c.imu_accel_sigma_mps2] * 2 + [c.imu_yaw_sigma_rad, c.imu_gyro_sigma_radps]) ** 2
         )
-        self._flow_var = np.array([c.flow_velocity_sigma_mps] * 2 + [c.flow_yaw_rate_sigma_radps]) ** 2
+        self._flow_screen = FlowOutlierScreen(c)
         self._st = FilterState(np.zeros(n), np.zeros((n, n)), np.array([-np.inf]), np.zeros(1, np.int64))
         self.initialised = False
         self.last = (0, False, np.nan)  #: (iterations, converged, nis) of the last update
@@ -353,10 +355,17 @@ class OnlineLocator:
             self.counts["flow_rows_invalid"] += 1
             return Step.SKIPPED
         t_mid = t - 0.5 * dt
+        var_u = flow_velocity_variance(
+            np.array([quality]), np.array([h]), np.array([dt]), self.cfg, y[None, :2]
+        )[0]
+        if not self._flow_screen.accept(t_mid, y[:2], var_u.max()):
+            self.counts["flow_outliers"] += 1
+            return Step.SKIPPED
+        var = np.array([var_u[0], var_u[1], self.cfg.flow_yaw_rate_sigma_radps**2])
         if self.initialised and t_mid < self.t <= t:
             self.counts["flow_clamped"] += 1
             t_mid = self.t
-        return self._after_init("flow", t_mid, y, self._flow_var, np.full((3, 1), dt))
+        return self._after_init("flow", t_mid, y, var, np.full((3, 1), dt))
 
     def add_odom(self, t: float, speed_mps: float, yaw_rate_radps: float) -> Step:
         """One odometry row at stamp ``t`` [s]: forward speed [m/s] and yaw rate [rad/s], either NaN."""

@@ -7,6 +7,7 @@ initialisation: :mod:`forktrack.estimation.locator`)."""
 
 from __future__ import annotations
 
+import dataclasses
 from enum import IntEnum
 
 import numpy as np
@@ -14,6 +15,7 @@ import numpy as np
 from forktrack.errors import DataError
 from forktrack.estimation.models.base import Rows, Sensor
 from forktrack.estimation.models.flow import FLOW_MODEL, flow_from_px4
+from forktrack.estimation.models.flow_quality import flow_velocity_variance, screen_flow_outliers
 from forktrack.estimation.models.imu import IMU_MODEL
 from forktrack.estimation.models.linear import LINEAR_MODEL
 from forktrack.estimation.models.odom import ODOM_MODEL, odom_rows
@@ -59,7 +61,8 @@ def prepare_imu(imu, cfg, counts) -> Rows:
 
 def prepare_flow(flow, cfg, counts) -> Rows:
     """Flow rows y = (u_x, u_y, ω), aux Δt, with quality ≥ threshold and valid Δt, height, stamped
-    at mid-interval t − Δt/2 (the mean they report is the state's value there, models/flow.py)."""
+    at mid-interval t − Δt/2 (the mean they report is the state's value there, models/flow.py),
+    Var u from the row's quality and the outliers screened out (models/flow_quality.py)."""
     check_sorted(flow.t_s, "flow")
     y = flow_from_px4(
         flow.integrated_x_rad,
@@ -78,8 +81,15 @@ def prepare_flow(flow, cfg, counts) -> Rows:
     t_mid = flow.t_s[ok] - 0.5 * flow.integration_time_s[ok]
     order = np.argsort(t_mid, kind="stable")
     ok, t_mid = ok[order], t_mid[order]
-    var = np.array([cfg.flow_velocity_sigma_mps] * 2 + [cfg.flow_yaw_rate_sigma_radps]) ** 2
-    return Rows.fixed(t_mid, y[ok], var, aux=flow.integration_time_s[ok], source=ok.repeat(3))
+    var_u = flow_velocity_variance(
+        flow.quality[ok], flow.distance_m[ok], flow.integration_time_s[ok], cfg, u=y[ok, :2]
+    )
+    keep = screen_flow_outliers(t_mid, y[ok, :2], var_u.max(axis=1), cfg)
+    counts["flow_outliers"] = int(np.count_nonzero(~keep))
+    ok, t_mid, var_u = ok[keep], t_mid[keep], var_u[keep]
+    var = np.column_stack([var_u, np.full(ok.shape[0], cfg.flow_yaw_rate_sigma_radps**2)])
+    rows = Rows.fixed(t_mid, y[ok], np.zeros(3), aux=flow.integration_time_s[ok], source=ok.repeat(3))
+    return dataclasses.replace(rows, var=np.ascontiguousarray(var.reshape(-1)))
 
 
 def prepare_odom(odom, cfg, counts) -> Rows:
