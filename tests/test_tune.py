@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import numpy as np
 import pytest
 import yaml
 
@@ -103,3 +104,27 @@ def test_cli_bad_options_exit_2(tmp_path, capsys, args, message):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err
     assert not out.exists()
+
+
+def test_relative_objective_weighs_cells_alike():
+    """objective="relative": trial 0 (the defaults) scores exactly 1 (each cell divided by itself),
+    every trial's objective is the mean of its cells' MAE ratios to the defaults, recomputed here
+    from score() by hand, and the reported tuning MAE stays in metres."""
+    kw = dict(configs=["uwb", "uwb+imu"], trials=2, seeds=[1], holdout_runs=1, params=["range_sigma_m"])
+    res = tune(["scenario-b"], objective="relative", **kw)
+    assert res.trials[0]["objective"] == 1.0
+    _, base = score(["scenario-b"], kw["configs"], [1], 1, LocatorConfig())
+    t1 = res.trials[1]
+    _, table = score(
+        ["scenario-b"],
+        kw["configs"],
+        [1],
+        1,
+        apply_params(LocatorConfig(), {"range_sigma_m": t1["range_sigma_m"]}),
+    )
+    ratios = [table["scenario-b"][c] / base["scenario-b"][c] for c in kw["configs"]]
+    assert t1["objective"] == pytest.approx(np.mean(ratios), rel=1e-12)
+    assert t1["score_m"] == pytest.approx(np.mean(list(table["scenario-b"].values())), rel=1e-12)
+    assert res.provenance["objective"] == "relative"
+    with pytest.raises(ForktrackError, match="objective"):
+        tune(["scenario-b"], objective="median", **kw)

@@ -345,6 +345,9 @@ def tune_cmd(
         str | None, typer.Option("--params", help="Comma-separated fields to tune (default: all).")
     ] = None,
     workers: Annotated[int, typer.Option("--workers", min=1, help="Worker processes.")] = 1,
+    objective: Annotated[
+        str, typer.Option("--objective", help="mean (of the MAE cells) or relative (of MAE / defaults' MAE).")
+    ] = "mean",
 ) -> None:
     """Choose locator noise / robust parameters (optuna TPE) on seeds disjoint from the reporting ones."""
     from .commands.tune import tune, write_tune_outputs
@@ -352,7 +355,7 @@ def tune_cmd(
     res = tune(
         scenarios, configs=_configs(configs), trials=trials, seeds=_seed_list(seeds), runs=runs,
         holdout_seed=holdout_seed, holdout_runs=holdout_runs, sampler_seed=sampler_seed,
-        params=_configs(params) if params else None, workers=workers,
+        params=_configs(params) if params else None, workers=workers, objective=objective,
         progress=lambda i, n, v: typer.echo(f"trial {i}/{n}: MAE {v:.4f} m", err=True),
     )  # fmt: skip
     report = write_tune_outputs(res, out)

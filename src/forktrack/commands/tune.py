@@ -9,9 +9,12 @@ Protocol (issue 11, "parameters are never tuned on the seed a reported figure co
    :func:`check_disjoint` verifies it on the generated states: no tuning replay's 128-bit
    SeedSequence state equals the state of any reserved replay r < :data:`RESERVED_RUNS` — checked,
    not hoped.
-2. **Objective.** For a parameter set θ, the tuning score is the mean over (scenario, config) of the
-   pooled position MAE [m] over the tuning replays (every configuration scored at the UWB cycles,
-   as the campaign does; :func:`forktrack.campaign.evaluate_config`).
+2. **Objective.** For a parameter set θ, each (scenario, config) cell is the pooled position MAE
+   [m] over the tuning replays (every configuration scored at the UWB cycles, as the campaign does;
+   :func:`forktrack.campaign.evaluate_config`). ``objective="mean"`` minimises the mean of the
+   cells [m]; ``objective="relative"`` the mean of each cell's MAE divided by the defaults' MAE on
+   the same replays, so that every cell weighs alike (a 0.3 m cell of NLOS-dominated A no longer
+   outweighs a 0.05 m cell of B). The reported tuning scores are the mean MAE [m] either way.
 3. **Search.** optuna's TPE sampler (seeded, sequential trials, so the same arguments give the
    same trials) over the table :data:`SEARCH_SPACE` of ``LocatorConfig`` / ``RobustConfig`` fields
    (log-uniform for scales, integers for counts; χ² probabilities as −log₁₀(1 − p)). The first
@@ -51,6 +54,8 @@ from ..simulation import simulate_run
 
 #: the paper campaign's root seed (README, ``forktrack paper``): reserved for reporting
 PAPER_SEED = 2019
+#: tuning objectives (module docstring, step 2)
+OBJECTIVES = ("mean", "relative")
 #: reserved replays per reserved root seed that the disjointness check enumerates
 RESERVED_RUNS = 1000
 
@@ -230,11 +235,16 @@ def tune(
     sampler_seed: int = 0,
     params: Sequence[str] | None = None,
     workers: int = 1,
+    objective: str = "mean",
     progress: Callable[[int, int, float], None] | None = None,
 ) -> TuneResult:
     """Run the protocol of the module docstring and return the best parameters with both scores."""
     if trials < 1 or runs < 1 or holdout_runs < 1:
         raise ForktrackError("trials, runs and holdout runs must be >= 1", field="--trials")
+    if objective not in OBJECTIVES:
+        raise ForktrackError(
+            f"must be one of {', '.join(OBJECTIVES)}, got {objective!r}", field="--objective"
+        )
     if not seeds:
         raise ForktrackError("no tuning seed given", field="--seeds")
     configs = validate_configs(configs)
@@ -247,8 +257,18 @@ def tune(
     space = search_space(params, robust=any(strategy is not None for _, strategy in parsed), sensors=used)
     pool = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
     try:
-        objective = lambda cfg: score(scenarios, configs, seeds, runs, cfg, pool)[0]  # noqa: E731
-        study = _run_study(space, trials, sampler_seed, objective, progress)
+        base = (
+            score(scenarios, configs, seeds, runs, LocatorConfig(), pool) if objective == "relative" else None
+        )
+
+        def evaluate(cfg: LocatorConfig) -> tuple[float, float]:
+            mae, table = score(scenarios, configs, seeds, runs, cfg, pool)
+            if base is None:
+                return mae, mae
+            ratios = [v / base[1][s][c] for s, row in table.items() for c, v in row.items()]
+            return float(np.mean(ratios)), mae
+
+        study = _run_study(space, trials, sampler_seed, evaluate, progress)
         best = study.best_trial.user_attrs["values"]
         cfg = apply_params(LocatorConfig(), best)
         hold, hold_table = score(scenarios, configs, [holdout_seed], holdout_runs, cfg, pool)
@@ -256,17 +276,19 @@ def tune(
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
-    history = [{"number": t.number, "score_m": t.value, **t.user_attrs.get("values", {})}
-               for t in study.trials]  # fmt: skip
+    history = [{"number": t.number, "objective": t.value, "score_m": t.user_attrs.get("mae_m", math.inf),
+                **t.user_attrs.get("values", {})} for t in study.trials]  # fmt: skip
     prov = dict(scenarios=names, configs=list(configs), trials=trials, tuning_seeds=list(seeds),
-                runs_per_seed=runs, holdout_seed=holdout_seed, holdout_runs=holdout_runs,
+                runs_per_seed=runs, holdout_seed=holdout_seed, holdout_runs=holdout_runs, objective=objective,
                 sampler="optuna TPE", sampler_seed=sampler_seed, reserved_seeds=sorted(reserved))  # fmt: skip
-    return TuneResult(best, cfg, float(study.best_value), float(study.trials[0].value), hold, dhold,
-                      hold_table, dhold_table, history, prov)  # fmt: skip
+    tuned_mae, default_mae = study.best_trial.user_attrs["mae_m"], study.trials[0].user_attrs["mae_m"]
+    return TuneResult(best, cfg, float(tuned_mae), float(default_mae), hold, dhold, hold_table, dhold_table,
+                      history, prov)  # fmt: skip
 
 
 def _run_study(space, trials: int, sampler_seed: int, objective_of_cfg, progress):
-    """A seeded TPE study over ``space``; trial 0 is the current defaults."""
+    """A seeded TPE study over ``space``; trial 0 is the current defaults. ``objective_of_cfg(cfg)``
+    gives (value minimised, mean MAE [m])."""
     try:
         import optuna
     except ImportError:
@@ -283,9 +305,10 @@ def _run_study(space, trials: int, sampler_seed: int, objective_of_cfg, progress
             cfg = apply_params(LocatorConfig(), values)
         except ForktrackError:
             return float("inf")
-        value = objective_of_cfg(cfg)
+        value, mae = objective_of_cfg(cfg)
+        trial.set_user_attr("mae_m", mae)
         if progress:
-            progress(trial.number + 1, trials, value)
+            progress(trial.number + 1, trials, mae)
         return value
 
     study.optimize(objective, n_trials=trials)
@@ -305,7 +328,8 @@ def locator_yaml(result: TuneResult) -> str:
         "# Locator parameters chosen by `forktrack tune` (optuna TPE) on tuning seeds only.",
         f"# scenarios: {', '.join(p['scenarios'])}; configurations: {', '.join(p['configs'])}",
         f"# tuning seeds {p['tuning_seeds']} x {p['runs_per_seed']} replays, {p['trials']} trials, "
-        f"sampler seed {p['sampler_seed']}; reserved (never tuned on): {p['reserved_seeds']}",
+        f"objective {p['objective']}, sampler seed {p['sampler_seed']}; reserved (never tuned on): "
+        f"{p['reserved_seeds']}",
         f"# tuning MAE {result.tuning_score_m:.4f} m (defaults {result.default_tuning_score_m:.4f} m); "
         f"held-out seed {p['holdout_seed']} x {p['holdout_runs']} replays: {result.holdout_score_m:.4f} m "
         f"(defaults {result.default_holdout_score_m:.4f} m)",
