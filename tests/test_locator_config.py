@@ -38,9 +38,8 @@ def _all_fields() -> dict[str, object]:
     out: dict[str, object] = {
         f.name: getattr(LocatorConfig(), f.name) for f in dataclasses.fields(LocatorConfig)
     }
-    out.update(
-        {f"robust.{f.name}": getattr(RobustConfig(), f.name) for f in dataclasses.fields(RobustConfig)}
-    )
+    robust = LocatorConfig().robust  # the locator's robust defaults (tuned, docs/tuning.md)
+    out.update({f"robust.{f.name}": getattr(robust, f.name) for f in dataclasses.fields(RobustConfig)})
     return out
 
 
@@ -131,7 +130,7 @@ def test_scenario_adapter_carries_vehicle_geometry_under_the_locator_keys(tmp_pa
     scn = load_scenario(p, check_route=False).scenario
     cfg = locator_config_for(scn)
     assert (cfg.tag_z_m, cfg.flow_lever_arm_m, cfg.range_sigma_m) == (1.2, (0.2, 0.8), 0.25)
-    assert cfg.robust == dataclasses.replace(RobustConfig(), huber_k=1.5)
+    assert cfg.robust == dataclasses.replace(LocatorConfig().robust, huber_k=1.5)
     geometry = vehicle_geometry(scn.vehicle)
     assert geometry["tag_lever_arm_m"] == (0.3, -0.1) and geometry["imu_lever_arm_m"] == (0.5, 0.0)
     for target, value in geometry.items():  # every geometry field the filter has is carried

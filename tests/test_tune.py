@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -128,3 +130,26 @@ def test_relative_objective_weighs_cells_alike():
     assert res.provenance["objective"] == "relative"
     with pytest.raises(ForktrackError, match="objective"):
         tune(["scenario-b"], objective="median", **kw)
+
+
+def test_shipped_defaults_are_the_tuned_file():
+    """The LocatorConfig defaults are docs/locator-tuned.yaml (`forktrack tune`'s output, rounded to
+    3 significant digits), and that file was tuned on seeds disjoint from the reserved ones (its
+    provenance header, as tune writes it): re-tuning means updating both in one commit."""
+    text = (Path(__file__).resolve().parents[1] / "docs" / "locator-tuned.yaml").read_text()
+    tuned = yaml.safe_load(text)["locator"]
+    cfg = LocatorConfig()
+    pairs = [(k, v, getattr(cfg, k)) for k, v in tuned.items() if k != "robust"]
+    pairs += [(f"robust.{k}", v, getattr(cfg.robust, k)) for k, v in tuned.get("robust", {}).items()]
+    assert len(pairs) >= 10
+    for name, want, got in pairs:
+        if isinstance(want, int):
+            assert got == want, name
+        else:
+            assert got == pytest.approx(want, rel=5e-3), name
+    seeds = re.search(r"tuning seeds \[([\d, ]+)\]", text).group(1)
+    reserved = re.search(r"reserved \(never tuned on\): \[([\d, ]+)\]", text).group(1)
+    tuning = {int(s) for s in seeds.split(",")}
+    assert PAPER_SEED in {int(s) for s in reserved.split(",")} and not tuning & {
+        int(s) for s in reserved.split(",")
+    }

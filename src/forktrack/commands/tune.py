@@ -119,9 +119,9 @@ def search_space(
 
 
 def default_value(p: Param) -> float:
-    """The current default of a tuned field (LocatorConfig() / RobustConfig())."""
+    """The current default of a tuned field (LocatorConfig(), its ``robust`` for robust.*)."""
     if p.name.startswith("robust."):
-        return getattr(RobustConfig(), p.name[7:])
+        return getattr(LocatorConfig().robust, p.name[7:])
     return getattr(LocatorConfig(), p.name)
 
 

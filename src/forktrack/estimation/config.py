@@ -72,6 +72,9 @@ _POSITIVE = (
     "range_bias_sigma_m",
 )
 
+#: RobustConfig fields of the locator's defaults chosen by ``forktrack tune`` (docs/tuning.md)
+TUNED_ROBUST = dict()
+
 _NON_NEGATIVE = (
     "flow_angular_sigma_rad",
     "flow_quality_exponent",
@@ -86,17 +89,17 @@ class LocatorConfig:
     """Noise levels and options of the locator (defaults and their reasons in docs/fidelity.md)."""
 
     jerk_sigma: float = 0.1  #: √ of the white-jerk spectral density [m/s^2.5]; paper's "max jolt"
-    yaw_accel_density: float = 0.5  #: white angular-acceleration spectral density [rad²/s³]
+    yaw_accel_density: float = 0.0025  #: white angular-acceleration spectral density [rad²/s³]
     range_sigma_m: float = 0.1  #: σ of a range [m] (per-row σ may be passed to run_locator)
     tag_z_m: float = 1.5  #: UWB tag height z̄ [m]
     imu_accel_sigma_mps2: float = 0.5  #: σ of body specific force x/y [m/s²]: white 0.017 + an
     #: unestimated bias of ~0.1 (Gazebo default) that is correlated in time, hence inflated
     imu_yaw_sigma_rad: float = 0.01  #: σ of the IMU yaw output [rad]
-    imu_gyro_sigma_radps: float = 2e-3  #: σ of gyro z [rad/s]
+    imu_gyro_sigma_radps: float = 2e-4  #: σ of gyro z [rad/s]
     flow_lever_arm_m: tuple[float, float] = (0.0, 1.0)  #: flow camera position, body frame [m]
     flow_velocity_sigma_mps: float = 0.02  #: σ of the flow camera's mean body velocity [m/s]
     #: (the simulated PX4Flow: 1e-3 rad · h / Δt · 255/q ≈ 0.013 m/s at h 0.5 m, 20 Hz, q 200)
-    flow_yaw_rate_sigma_radps: float = 0.01  #: σ of integrated_zgyro / Δt [rad/s]
+    flow_yaw_rate_sigma_radps: float = 0.0023  #: σ of integrated_zgyro / Δt [rad/s]
     flow_min_quality: int = 1  #: flow rows with quality below this are skipped (0 = failed)
     #: σ_255 [rad] of the integrated flow angle at full quality: Var u = σ_0² + (σ_255 (255/q)^p
     #: h/Δt)² with σ_0 = flow_velocity_sigma_mps (models/flow_quality.py); 0: σ_0 alone
@@ -121,8 +124,9 @@ class LocatorConfig:
     range_bias_sigma_m: float = 0.3
     #: random-walk spectral density of b [m²/s] (0: a constant offset)
     range_bias_rw_density: float = 1e-4
-    #: parameters of the robust strategies (docs/nlos.md)
-    robust: RobustConfig = field(default_factory=RobustConfig)
+    #: parameters of the robust strategies (docs/nlos.md); the locator's defaults are the tuned
+    #: ones (:data:`TUNED_ROBUST`), RobustConfig() keeps the strategies' own
+    robust: RobustConfig = field(default_factory=lambda: RobustConfig(**TUNED_ROBUST))
 
     def __post_init__(self) -> None:
         if self.unknown_anchor not in ("error", "skip"):
