@@ -57,11 +57,20 @@ def test_flow_rows_at_processing_stamp_match_truth_to_sensor_noise():
 
 @pytest.mark.xfail(
     strict=True,
-    reason="3.74 (median 1.16) vs band [2.88, 3.12] on seed 11: with the model at mid-interval the "
-    "residual at truth is sensor noise (test above); the excess is the prior: jerk_sigma 0.1 is below "
-    "the simulated forklift's jerk (1.0 gives 0.88; a bias-free IMU only 3.60) — tuning, issue 11 item 4",
+    reason="2.36 with the shipped (MAE-tuned) defaults vs band [2.88, 3.12] on seed 11, below it now: "
+    "the measurement side is calibrated (u_x, u_y, ω residuals at truth 0.99/1.04/0.88 of R with "
+    "σ_0 = 1 mm/s; the tuned σ_0 = 15 mm/s over-states R, 0.43) and the rest is the prior — the "
+    "MAE-tuned jerk_sigma 0.203 leaves v_fwd 2.6-3.3x over-confident. A jerk calibrated for NIS = 3 "
+    "on tuning seeds 1-3 (0.4-0.5) gives 2.85 here: single runs spread 2.86-3.23 at one jerk, "
+    "wider than this band, which treats 1500 correlated NIS values as independent "
+    "(benchmarks/flow_nis.py, docs/tuning.md)",
 )
 def test_flow_nis_mean_inside_chi2_band_on_scenario_b():
+    """With the shipped defaults. The old excess (3.74 on this run) was the prior's forward
+    velocity, 10× over-confident with jerk_sigma 0.1, revealed by the flow's ω: with ω in the
+    update the lever-arm coupling leaves the centre's forward velocity as the best-determined
+    direction of S (benchmarks/flow_nis.py splits the NIS by motion phase, floor quality and into
+    the prior's and the measurement's calibration)."""
     scn, run = uniform_floor_run()
     ranges = correct_range_bias(run.ranges, run.profile)
     est = run_locator(run.anchors, ranges, run.imu, run.flow, "uwb+imu+flow", locator_config_for(scn))

@@ -162,7 +162,7 @@ def test_campaign_uses_and_records_the_scenario_locator(tmp_path):
     d = json.loads((tmp_path / "d" / "summary.json").read_text())["scenarios"]["scenario-b"]
     assert d["locator"]["tag_z_m"] == 1.5
     # the 2 m error in the assumed tag height shows in the errors (same streams: same seed, same route)
-    assert s["configs"]["uwb"]["rmse_m"] > d["configs"]["uwb"]["rmse_m"] + 0.05
+    assert s["configs"]["uwb"]["rmse_m"] > 1.5 * d["configs"]["uwb"]["rmse_m"]
 
 
 @pytest.fixture(scope="module")
@@ -191,7 +191,8 @@ def test_locate_precedence_and_effective_config(run_b, tmp_path, capsys):
     )
     got = json.loads((tmp_path / "a" / "locate.json").read_text())["locator"]
     assert (got["range_sigma_m"], got["tag_z_m"], got["robust"]["huber_k"]) == (0.2, 1.4, 1.8)
-    assert got["flow_lever_arm_m"] == [0.0, 1.0] and got["jerk_sigma"] == 0.1  # meta / defaults below
+    assert got["flow_lever_arm_m"] == [0.0, 1.0]  # from the run's meta.json
+    assert got["jerk_sigma"] == LocatorConfig().jerk_sigma  # defaults below
     assert main(["locate", str(run_b), "--locator-config", str(tmp_path / "loc.yaml"), "--tag-z", "1.6",
                  "--out", str(tmp_path / "b")]) == 0  # fmt: skip
     assert json.loads((tmp_path / "b" / "locate.json").read_text())["locator"]["tag_z_m"] == 1.6  # CLI wins

@@ -84,8 +84,9 @@ def test_tune_small_study_is_seeded_and_writes_a_locator_yaml(tmp_path):
     data = yaml.safe_load(out.read_text())
     assert set(data) == {"locator"}
     body = data["locator"]
-    rebuilt = dataclasses.replace(LocatorConfig(), **{k: v for k, v in body.items() if k != "robust"},
-                                  robust=RobustConfig(**body["robust"]))  # fmt: skip
+    robust = dataclasses.replace(LocatorConfig().robust, **body["robust"])
+    top = {k: v for k, v in body.items() if k != "robust"}
+    rebuilt = dataclasses.replace(LocatorConfig(), **top, robust=robust)
     assert rebuilt == apply_params(LocatorConfig(), res.params) == res.config
     rep = json.loads(report.read_text())
     assert rep["provenance"]["reserved_seeds"] == [PAPER_SEED]

@@ -73,7 +73,7 @@ _POSITIVE = (
 )
 
 #: RobustConfig fields of the locator's defaults chosen by ``forktrack tune`` (docs/tuning.md)
-TUNED_ROBUST = dict()
+TUNED_ROBUST = dict(gate_probability=0.99533, huber_k=3.37, loo_probability=0.99948, reopen_cycles=7)
 
 _NON_NEGATIVE = (
     "flow_angular_sigma_rad",
@@ -86,21 +86,32 @@ _NON_NEGATIVE = (
 
 @dataclass(frozen=True)
 class LocatorConfig:
-    """Noise levels and options of the locator (defaults and their reasons in docs/fidelity.md)."""
+    """Noise levels and options of the locator (defaults and their reasons in docs/fidelity.md).
 
-    jerk_sigma: float = 0.1  #: √ of the white-jerk spectral density [m/s^2.5]; paper's "max jolt"
-    yaw_accel_density: float = 0.0025  #: white angular-acceleration spectral density [rad²/s³]
-    range_sigma_m: float = 0.1  #: σ of a range [m] (per-row σ may be passed to run_locator)
+    Shipped defaults: *tuned* by ``forktrack tune`` on seeds disjoint from the reporting ones
+    (docs/locator-tuned.yaml, docs/tuning.md; tests/test_tune.py checks they agree) — jerk_sigma,
+    range_sigma_m, imu_accel_sigma_mps2, imu_yaw_sigma_rad, flow_velocity_sigma_mps,
+    flow_min_quality, flow_outlier_sigmas and :data:`TUNED_ROBUST`; *calibrated* on the tuning
+    seeds' truth (benchmarks/calibrate_noise.py) — yaw_accel_density, flow_yaw_rate_sigma_radps;
+    sensor specifications — imu_gyro_sigma_radps (the gyro's white noise), flow_angular_sigma_rad
+    and flow_quality_exponent (the camera's quality law), flow_distance_sigma_m."""
+
+    jerk_sigma: float = 0.203  #: √ of the white-jerk spectral density [m/s^2.5] (tuned; the
+    #: paper's "max jolt" reading 0.1 left the velocity prior 10× over-confident, docs/tuning.md)
+    #: white angular-acceleration spectral density [rad²/s³] (the route's yaw-rate quadratic variation)
+    yaw_accel_density: float = 0.0025
+    range_sigma_m: float = 0.0319  #: σ of a range [m] (per-row σ may be passed to run_locator)
     tag_z_m: float = 1.5  #: UWB tag height z̄ [m]
-    imu_accel_sigma_mps2: float = 0.5  #: σ of body specific force x/y [m/s²]: white 0.017 + an
+    imu_accel_sigma_mps2: float = 0.38  #: σ of body specific force x/y [m/s²]: white 0.017 + an
     #: unestimated bias of ~0.1 (Gazebo default) that is correlated in time, hence inflated
-    imu_yaw_sigma_rad: float = 0.01  #: σ of the IMU yaw output [rad]
-    imu_gyro_sigma_radps: float = 2e-4  #: σ of gyro z [rad/s]
+    imu_yaw_sigma_rad: float = 0.0163  #: σ of the IMU yaw output [rad]
+    imu_gyro_sigma_radps: float = 2e-4  #: σ of gyro z [rad/s] (the simulated gyro's white noise)
     flow_lever_arm_m: tuple[float, float] = (0.0, 1.0)  #: flow camera position, body frame [m]
-    flow_velocity_sigma_mps: float = 0.02  #: σ of the flow camera's mean body velocity [m/s]
-    #: (the simulated PX4Flow: 1e-3 rad · h / Δt · 255/q ≈ 0.013 m/s at h 0.5 m, 20 Hz, q 200)
-    flow_yaw_rate_sigma_radps: float = 0.0023  #: σ of integrated_zgyro / Δt [rad/s]
-    flow_min_quality: int = 1  #: flow rows with quality below this are skipped (0 = failed)
+    #: σ_0 [m/s]: the quality-independent part of the flow velocity's σ (models/flow_quality.py)
+    flow_velocity_sigma_mps: float = 0.015
+    #: σ of integrated_zgyro / Δt [rad/s] (RMS at the true state on the tuning seeds)
+    flow_yaw_rate_sigma_radps: float = 0.0023
+    flow_min_quality: int = 16  #: flow rows with quality below this are skipped (0 = failed)
     #: σ_255 [rad] of the integrated flow angle at full quality: Var u = σ_0² + (σ_255 (255/q)^p
     #: h/Δt)² with σ_0 = flow_velocity_sigma_mps (models/flow_quality.py); 0: σ_0 alone
     flow_angular_sigma_rad: float = 1e-3
@@ -109,7 +120,7 @@ class LocatorConfig:
     #: gains (u_c σ_h / h)²
     #: flow outlier screen: reject a row beyond this many σ of its prediction from the last
     #: accepted rows (plus the motion allowance below); 0: no screen (models/flow_quality.py)
-    flow_outlier_sigmas: float = 3.0
+    flow_outlier_sigmas: float = 4.02
     flow_outlier_max_accel_mps2: float = 1.5  #: largest acceleration change [m/s²] it allows
     odom_speed_sigma_mps: float = 0.05  #: σ of the odometry forward speed [m/s] (encoder noise
     #: plus a few % scale error at forklift speeds ≤ 2 m/s)
