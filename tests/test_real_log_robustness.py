@@ -17,7 +17,7 @@ from forktrack.streams import Anchors, RangeStream
 
 XYZ = np.array([[0.0, 0.0, 2.0], [12.0, 0.0, 2.5], [12.0, 9.0, 2.0], [0.0, 9.0, 2.5], [6.0, -1.0, 3.0]])
 IDS = np.array(["A1", "A2", "A3", "A4", "A5"])
-CFG = LocatorConfig(tag_z_m=1.5)
+CFG = LocatorConfig(tag_z_m=1.5, range_sigma_m=0.05)  # the σ of the synthetic ranges of _log
 
 
 def _log(seed: int = 11):
