@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
+from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -81,8 +84,9 @@ def test_tune_small_study_is_seeded_and_writes_a_locator_yaml(tmp_path):
     data = yaml.safe_load(out.read_text())
     assert set(data) == {"locator"}
     body = data["locator"]
-    rebuilt = dataclasses.replace(LocatorConfig(), **{k: v for k, v in body.items() if k != "robust"},
-                                  robust=RobustConfig(**body["robust"]))  # fmt: skip
+    robust = dataclasses.replace(LocatorConfig().robust, **body["robust"])
+    top = {k: v for k, v in body.items() if k != "robust"}
+    rebuilt = dataclasses.replace(LocatorConfig(), **top, robust=robust)
     assert rebuilt == apply_params(LocatorConfig(), res.params) == res.config
     rep = json.loads(report.read_text())
     assert rep["provenance"]["reserved_seeds"] == [PAPER_SEED]
@@ -103,3 +107,50 @@ def test_cli_bad_options_exit_2(tmp_path, capsys, args, message):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err
     assert not out.exists()
+
+
+def test_relative_objective_weighs_cells_alike():
+    """objective="relative": trial 0 (the defaults) scores exactly 1 (each cell divided by itself),
+    every trial's objective is the mean of its cells' MAE ratios to the defaults, recomputed here
+    from score() by hand, and the reported tuning MAE stays in metres."""
+    kw = dict(configs=["uwb", "uwb+imu"], trials=2, seeds=[1], holdout_runs=1, params=["range_sigma_m"])
+    res = tune(["scenario-b"], objective="relative", **kw)
+    assert res.trials[0]["objective"] == 1.0
+    _, base = score(["scenario-b"], kw["configs"], [1], 1, LocatorConfig())
+    t1 = res.trials[1]
+    _, table = score(
+        ["scenario-b"],
+        kw["configs"],
+        [1],
+        1,
+        apply_params(LocatorConfig(), {"range_sigma_m": t1["range_sigma_m"]}),
+    )
+    ratios = [table["scenario-b"][c] / base["scenario-b"][c] for c in kw["configs"]]
+    assert t1["objective"] == pytest.approx(np.mean(ratios), rel=1e-12)
+    assert t1["score_m"] == pytest.approx(np.mean(list(table["scenario-b"].values())), rel=1e-12)
+    assert res.provenance["objective"] == "relative"
+    with pytest.raises(ForktrackError, match="objective"):
+        tune(["scenario-b"], objective="median", **kw)
+
+
+def test_shipped_defaults_are_the_tuned_file():
+    """The LocatorConfig defaults are docs/locator-tuned.yaml (`forktrack tune`'s output, rounded to
+    3 significant digits), and that file was tuned on seeds disjoint from the reserved ones (its
+    provenance header, as tune writes it): re-tuning means updating both in one commit."""
+    text = (Path(__file__).resolve().parents[1] / "docs" / "locator-tuned.yaml").read_text()
+    tuned = yaml.safe_load(text)["locator"]
+    cfg = LocatorConfig()
+    pairs = [(k, v, getattr(cfg, k)) for k, v in tuned.items() if k != "robust"]
+    pairs += [(f"robust.{k}", v, getattr(cfg.robust, k)) for k, v in tuned.get("robust", {}).items()]
+    assert len(pairs) >= 10
+    for name, want, got in pairs:
+        if isinstance(want, int):
+            assert got == want, name
+        else:
+            assert got == pytest.approx(want, rel=5e-3), name
+    seeds = re.search(r"tuning seeds \[([\d, ]+)\]", text).group(1)
+    reserved = re.search(r"reserved \(never tuned on\): \[([\d, ]+)\]", text).group(1)
+    tuning = {int(s) for s in seeds.split(",")}
+    assert PAPER_SEED in {int(s) for s in reserved.split(",")} and not tuning & {
+        int(s) for s in reserved.split(",")
+    }
