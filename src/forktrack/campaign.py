@@ -26,6 +26,7 @@ profile's NLOS-soft offset curve instead of the LOS one.
 from __future__ import annotations
 
 import dataclasses
+import multiprocessing as mp
 import os
 import zlib
 from collections.abc import Callable, Sequence
@@ -388,8 +389,15 @@ def _execute(tasks: list[tuple], workers: int, progress: Callable[[int, int], No
             if progress:
                 progress(i + 1, total)
         return
-    workers = min(workers, os.cpu_count() or 1, total)
-    pool = ProcessPoolExecutor(max_workers=workers)
+    # The first replay runs here, before the workers fork: it compiles every numba kernel of the
+    # replay (or loads it from numba's cache) once, and the forked workers inherit them instead of
+    # each compiling (cold) or loading (warm) the same kernels again.
+    yield run_one(*tasks[0])
+    if progress:
+        progress(1, total)
+    tasks = tasks[1:]
+    workers = min(workers, os.cpu_count() or 1, len(tasks))
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=_fork_context())
     try:
         pending: set[Future] = set()
         it = iter(tasks)
@@ -397,7 +405,7 @@ def _execute(tasks: list[tuple], workers: int, progress: Callable[[int, int], No
             pending.add(pool.submit(run_one, *task))
             if len(pending) >= 4 * workers:
                 break
-        done_count = 0
+        done_count = 1
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
@@ -412,3 +420,11 @@ def _execute(tasks: list[tuple], workers: int, progress: Callable[[int, int], No
         pool.shutdown(wait=False, cancel_futures=True)
         raise
     pool.shutdown(wait=True)
+
+
+def _fork_context():
+    """The ``fork`` start method where the platform has it (the workers then inherit the parent's
+    compiled kernels; Python 3.14 no longer makes it the default on Linux), else the default."""
+    if "fork" in mp.get_all_start_methods():
+        return mp.get_context("fork")
+    return None

@@ -252,9 +252,11 @@ def _strongest(pr, fc, fprism, graph, tag, anc, i, j, opts, cl, cq, best, scratc
 @njit(cache=True)
 def _indirect(pr, fc, fprism, graph, tag, anc, i, j, opts, cl, cq, best, scratch):
     """NLOS-hard path of a blocked link: the paper's shortest single bounce, or the strongest
-    path of the extended search; returns its :class:`PathKind` (``best`` as in :func:`_strongest`)."""
-    if opts.max_bounces >= 2 or opts.diffraction:
-        return _strongest(pr, fc, fprism, graph, tag, anc, i, j, opts, cl, cq, best, scratch)
+    path of the extended search; returns its :class:`PathKind` (``best`` as in :func:`_strongest`).
+    ``graph`` None: the single bounce only (numba prunes the branch, see :func:`_trace_kernel`)."""
+    if graph is not None:
+        if opts.max_bounces >= 2 or opts.diffraction:
+            return _strongest(pr, fc, fprism, graph, tag, anc, i, j, opts, cl, cq, best, scratch)
     best[:] = np.nan
     f = _best_bounce(pr, fc, tag[0], tag[1], tag[2], anc[0], anc[1], anc[2], opts.max_range_m, cl, cq)
     if f < 0:
@@ -267,7 +269,10 @@ def _indirect(pr, fc, fprism, graph, tag, anc, i, j, opts, cl, cq, best, scratch
 @njit(cache=True)
 def _trace_kernel(pr, fc, fprism, graph, tags, anchors, opts, cls, dist, path, crossed, kind, loss, pts):
     """Fill the (N, M) outputs for every tag row × anchor row (see module docstring); ``pts`` is
-    (N, M, 4): first and second interaction point (x, y)."""
+    (N, M, 4): first and second interaction point (x, y). ``graph`` None means the paper's
+    single-bounce search: numba prunes every ``graph is not None`` branch of that specialisation, so
+    the extended search (second-order reflections, diffraction) is not compiled for it — half the
+    tracer's compile time on an empty cache."""
     tin = np.empty(pr.shape[0])
     tout = np.empty(pr.shape[0])
     cl = np.empty(fc.shape[0])
@@ -278,13 +283,14 @@ def _trace_kernel(pr, fc, fprism, graph, tags, anchors, opts, cls, dist, path, c
     tail, last = np.full((m, nf), np.inf), np.full((m, nf), -1, dtype=np.int64)
     scratch = Scratch(np.empty(nf), np.empty(nf), tail, last, np.empty(nf), np.empty((nf + 2, 2)),
                       np.empty(nf, dtype=np.int64))  # fmt: skip
-    if opts.diffraction:
-        seen = np.empty(nf, dtype=np.bool_)
-        for j in range(m):
-            ax, ay = anchors[j, 0], anchors[j, 1]
-            front_distances(fc, ax, ay, scratch.front_a)
-            visible_corners(pr, fc, scratch.front_a, ax, ay, seen)
-            anchor_tail(fc, graph.length_m, seen, ax, ay, scratch.tail[j], scratch.last[j])
+    if graph is not None:
+        if opts.diffraction:
+            seen = np.empty(nf, dtype=np.bool_)
+            for j in range(m):
+                ax, ay = anchors[j, 0], anchors[j, 1]
+                front_distances(fc, ax, ay, scratch.front_a)
+                visible_corners(pr, fc, scratch.front_a, ax, ay, seen)
+                anchor_tail(fc, graph.length_m, seen, ax, ay, scratch.tail[j], scratch.last[j])
     for i in range(tags.shape[0]):
         tx, ty, tz = tags[i, 0], tags[i, 1], tags[i, 2]
         for j in range(anchors.shape[0]):
@@ -377,9 +383,10 @@ def trace_links(
     kind = np.empty((n, m), dtype=np.int8)
     dist, path, crossed, loss = (np.empty((n, m)) for _ in range(4))
     pts = np.empty((n, m, 4))
+    graph = None  # the single-bounce search: its own, smaller compiled kernel (_trace_kernel)
     if diffraction:
         graph = CornerTables(scene.corner_graph.length_m, scene.corner_graph.next_hop)
-    else:
+    elif max_bounces >= 2:
         graph = CornerTables(np.zeros((0, 0)), np.zeros((0, 0), dtype=np.int64))
     _trace_kernel(scene.prism_table, scene.face_table, scene.face_prism, graph, tags, anchors, opts,
                   cls, dist, path, crossed, kind, loss, pts)  # fmt: skip
