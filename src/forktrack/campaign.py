@@ -52,6 +52,7 @@ from .estimation.smoother import smooth
 from .evaluation import UWB_UPDATES, Coverage, Track, score
 from .locator_config import locator_config_for
 from .metrics import RunMetrics, summarize
+from .precompile import join_locator_compile, start_locator_compile
 from .scenario import LoadedScenario, load_scenario
 from .simulation import SimulatedRun, simulate_run
 from .streams import LINK_CLASS_NAMES, LinkClass, RangeStream
@@ -242,8 +243,22 @@ def run_one(
     scenario: str, run_index: int, seed: int, configs: tuple[str, ...], bias_correction: bool, keep: bool
 ) -> RunResult:
     """Simulate replay ``run_index`` of ``scenario`` and evaluate every configuration on it."""
+    return evaluate_replay(scenario, run_index, simulate_replay(scenario, run_index, seed), configs,
+                           bias_correction, keep)  # fmt: skip
+
+
+def simulate_replay(scenario: str, run_index: int, seed: int) -> SimulatedRun:
+    """The simulated streams of replay ``run_index`` of ``scenario`` (module docstring's seed tree)."""
     loaded = _load(scenario)
-    run = simulate_run(loaded, run_seed_sequence(seed, loaded.name, run_index))
+    return simulate_run(loaded, run_seed_sequence(seed, loaded.name, run_index))
+
+
+def evaluate_replay(
+    scenario: str, run_index: int, run: SimulatedRun, configs: tuple[str, ...], bias_correction: bool,
+    keep: bool,
+) -> RunResult:  # fmt: skip
+    """Every configuration evaluated on the simulated replay ``run`` of ``scenario``."""
+    loaded = _load(scenario)
     ranges = correct_range_bias(run.ranges, run.profile) if bias_correction else run.ranges
     cfg = locator_config_for(loaded.scenario)
     cache: dict = {}
@@ -391,8 +406,13 @@ def _execute(tasks: list[tuple], workers: int, progress: Callable[[int, int], No
         return
     # The first replay runs here, before the workers fork: it compiles every numba kernel of the
     # replay (or loads it from numba's cache) once, and the forked workers inherit them instead of
-    # each compiling (cold) or loading (warm) the same kernels again.
-    yield run_one(*tasks[0])
+    # each compiling (cold) or loading (warm) the same kernels again. While it simulates, a helper
+    # compiles the locator's kernels on the other core (forktrack.precompile).
+    scenario, run_index, seed, configs, bias_correction, keep = tasks[0]
+    helper = start_locator_compile(configs, locator_config_for(_load(scenario).scenario))
+    run = simulate_replay(scenario, run_index, seed)
+    join_locator_compile(helper)
+    yield evaluate_replay(scenario, run_index, run, configs, bias_correction, keep)
     if progress:
         progress(1, total)
     tasks = tasks[1:]

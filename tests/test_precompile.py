@@ -1,0 +1,55 @@
+"""The locator warm-up of forktrack.precompile reaches the specialisations a campaign uses."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from forktrack.estimation import run_locator
+from forktrack.precompile import synthetic_streams
+
+#: in a fresh interpreter: warm up, then run a simulated replay of the paper's configurations and
+#: report every numba signature of the estimation package that the replay added
+PROBE = """
+import json, sys
+from numba.core.dispatcher import Dispatcher
+from forktrack.campaign import _load, evaluate_replay, simulate_replay
+from forktrack.commands.campaign import PAPER_CONFIGS
+from forktrack.locator_config import locator_config_for
+from forktrack.precompile import compile_locator
+
+def signatures():
+    out = {}
+    for name, mod in list(sys.modules.items()):
+        if name.startswith("forktrack.estimation"):
+            for attr, obj in vars(mod).items():
+                if isinstance(obj, Dispatcher):
+                    out[f"{name}.{attr}"] = {str(s) for s in obj.signatures}
+    return out
+
+configs = PAPER_CONFIGS + ("uwb+imu+nlos", "uwb+oracle", "uwb+imu+smooth")
+compile_locator(configs, locator_config_for(_load("scenario-b").scenario))
+before = signatures()
+run = simulate_replay("scenario-b", 0, 5)
+evaluate_replay("scenario-b", 0, run, configs, True, False)
+after = signatures()
+new = {k: sorted(v - before.get(k, set())) for k, v in after.items() if v - before.get(k, set())}
+print(json.dumps({"new": new, "warmed": sum(map(len, before.values()))}))
+"""
+
+
+def test_warm_up_compiles_what_a_replay_uses():
+    out = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, check=True)
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert res["warmed"] >= 3  # the event loop, its step and the IEKF at least
+    assert res["new"] == {}, res["new"]
+
+
+def test_synthetic_streams_locate_the_resting_tag():
+    anchors, ranges, imu, flow = synthetic_streams()
+    est = run_locator(anchors, ranges, imu, flow, "uwb+imu+flow")
+    assert est.counts["updates_imu"] > 0 and est.counts["updates_flow"] > 0
+    assert np.hypot(est.x_m[-1] - 4.0, est.y_m[-1] - 3.0) < 0.05
