@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass
 from typing import Literal, NamedTuple
 
 import numpy as np
-from scipy import stats
+from scipy.special import stdtrit
 
 from forktrack.errors import DataError
 from forktrack.geometry import wrap_angles
@@ -165,7 +165,8 @@ def mean_ci_t(values: np.ndarray, confidence: float = 0.95) -> tuple[float, floa
     m = float(v.mean())
     if v.shape[0] == 1:
         return m, m
-    half = float(stats.t.ppf(0.5 + confidence / 2.0, v.shape[0] - 1) * v.std(ddof=1) / np.sqrt(v.shape[0]))
+    t_q = stdtrit(v.shape[0] - 1, 0.5 + confidence / 2.0)  # the t quantile (what scipy.stats.t.ppf calls)
+    half = float(t_q * v.std(ddof=1) / np.sqrt(v.shape[0]))
     return m - half, m + half
 
 

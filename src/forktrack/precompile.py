@@ -26,6 +26,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from .estimation import LinkEvidence, LocatorConfig, parse_config, run_locator
+from .estimation.models import registry
 from .estimation.smoother import smooth
 from .streams import Anchors, FlowStream, ImuStream, RangeStream
 
@@ -90,6 +91,7 @@ def start_locator_compile(configs: Iterable[str], cfg: LocatorConfig | None = No
     would import everything again)."""
     if "fork" not in mp.get_all_start_methods():
         return None
+    registry.model_table()  # built once here (~0.5 s: numba compiles a typed-list append per model)
     helper = mp.get_context("fork").Process(target=_compile_quietly, args=(tuple(configs), cfg), daemon=True)
     helper.start()
     return helper

@@ -45,7 +45,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
+from numba import njit
 
 from ..geometry import body_to_world, world_to_body, wrap_angles
 from ..scenario import ImuSensor
@@ -92,7 +92,22 @@ def gauss_markov(z: np.ndarray, sigma_b: float, tau_s: float, dt_s: float) -> np
         phi = float(np.exp(-dt_s / tau_s))
         sigma_d = sigma_b * float(np.sqrt(-0.5 * tau_s * np.expm1(-2.0 * dt_s / tau_s)))
     drive = np.ascontiguousarray(np.moveaxis(sigma_d * z[1:], 0, -1))  # filter along a contiguous axis
-    out[1:] = np.moveaxis(lfilter([1.0], [1.0, -phi], drive, axis=-1), -1, 0)
+    rows = drive.reshape(-1, drive.shape[-1])
+    out[1:] = np.moveaxis(ar1_filter(rows, phi).reshape(drive.shape), -1, 0)
+    return out
+
+
+@njit(cache=True)
+def ar1_filter(drive, phi):
+    """y_k = drive_k + φ y_{k−1}, y_{−1} = 0, along each row of ``drive`` (R, K): the same
+    floating-point operations as scipy.signal.lfilter([1], [1, −φ]), so the same bits, without
+    importing scipy.signal (~1 s at start-up)."""
+    out = np.empty_like(drive)
+    for r in range(drive.shape[0]):
+        y = 0.0
+        for k in range(drive.shape[1]):
+            y = drive[r, k] + phi * y
+            out[r, k] = y
     return out
 
 
