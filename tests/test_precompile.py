@@ -53,3 +53,18 @@ def test_synthetic_streams_locate_the_resting_tag():
     est = run_locator(anchors, ranges, imu, flow, "uwb+imu+flow")
     assert est.counts["updates_imu"] > 0 and est.counts["updates_flow"] > 0
     assert np.hypot(est.x_m[-1] - 4.0, est.y_m[-1] - 3.0) < 0.05
+
+
+def test_a_hung_helper_is_terminated():
+    import multiprocessing as mp
+    import time
+
+    from forktrack.precompile import join_locator_compile
+
+    helper = mp.get_context("fork").Process(target=time.sleep, args=(60,), daemon=True)
+    helper.start()
+    t0 = time.perf_counter()
+    join_locator_compile(helper, timeout_s=0.2)
+    assert not helper.is_alive()
+    assert time.perf_counter() - t0 < 10.0
+    join_locator_compile(None)  # no helper (no fork start method): nothing to wait for

@@ -97,7 +97,12 @@ def start_locator_compile(configs: Iterable[str], cfg: LocatorConfig | None = No
     return helper
 
 
-def join_locator_compile(helper) -> None:
-    """Wait for the helper of :func:`start_locator_compile` (None: nothing to wait for)."""
-    if helper is not None:
+def join_locator_compile(helper, timeout_s: float = 900.0) -> None:
+    """Wait for the helper of :func:`start_locator_compile` (None: nothing to wait for); one
+    still running after ``timeout_s`` (a hung fork) is terminated: the caller compiles itself."""
+    if helper is None:
+        return
+    helper.join(timeout_s)
+    if helper.is_alive():
+        helper.terminate()
         helper.join()
