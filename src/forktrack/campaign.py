@@ -26,6 +26,7 @@ profile's NLOS-soft offset curve instead of the LOS one.
 from __future__ import annotations
 
 import dataclasses
+import multiprocessing as mp
 import os
 import zlib
 from collections.abc import Callable, Sequence
@@ -51,6 +52,7 @@ from .estimation.smoother import smooth
 from .evaluation import UWB_UPDATES, Coverage, Track, score
 from .locator_config import locator_config_for
 from .metrics import RunMetrics, summarize
+from .precompile import join_locator_compile, start_locator_compile
 from .scenario import LoadedScenario, load_scenario
 from .simulation import SimulatedRun, simulate_run
 from .streams import LINK_CLASS_NAMES, LinkClass, RangeStream
@@ -241,8 +243,22 @@ def run_one(
     scenario: str, run_index: int, seed: int, configs: tuple[str, ...], bias_correction: bool, keep: bool
 ) -> RunResult:
     """Simulate replay ``run_index`` of ``scenario`` and evaluate every configuration on it."""
+    return evaluate_replay(scenario, run_index, simulate_replay(scenario, run_index, seed), configs,
+                           bias_correction, keep)  # fmt: skip
+
+
+def simulate_replay(scenario: str, run_index: int, seed: int) -> SimulatedRun:
+    """The simulated streams of replay ``run_index`` of ``scenario`` (module docstring's seed tree)."""
     loaded = _load(scenario)
-    run = simulate_run(loaded, run_seed_sequence(seed, loaded.name, run_index))
+    return simulate_run(loaded, run_seed_sequence(seed, loaded.name, run_index))
+
+
+def evaluate_replay(
+    scenario: str, run_index: int, run: SimulatedRun, configs: tuple[str, ...], bias_correction: bool,
+    keep: bool,
+) -> RunResult:  # fmt: skip
+    """Every configuration evaluated on the simulated replay ``run`` of ``scenario``."""
+    loaded = _load(scenario)
     ranges = correct_range_bias(run.ranges, run.profile) if bias_correction else run.ranges
     cfg = locator_config_for(loaded.scenario)
     cache: dict = {}
@@ -388,8 +404,20 @@ def _execute(tasks: list[tuple], workers: int, progress: Callable[[int, int], No
             if progress:
                 progress(i + 1, total)
         return
-    workers = min(workers, os.cpu_count() or 1, total)
-    pool = ProcessPoolExecutor(max_workers=workers)
+    # The first replay runs here, before the workers fork: it compiles every numba kernel of the
+    # replay (or loads it from numba's cache) once, and the forked workers inherit them instead of
+    # each compiling (cold) or loading (warm) the same kernels again. While it simulates, a helper
+    # compiles the locator's kernels on the other core (forktrack.precompile).
+    scenario, run_index, seed, configs, bias_correction, keep = tasks[0]
+    helper = start_locator_compile(configs, locator_config_for(_load(scenario).scenario))
+    run = simulate_replay(scenario, run_index, seed)
+    join_locator_compile(helper)
+    yield evaluate_replay(scenario, run_index, run, configs, bias_correction, keep)
+    if progress:
+        progress(1, total)
+    tasks = tasks[1:]
+    workers = min(workers, os.cpu_count() or 1, len(tasks))
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=_fork_context())
     try:
         pending: set[Future] = set()
         it = iter(tasks)
@@ -397,7 +425,7 @@ def _execute(tasks: list[tuple], workers: int, progress: Callable[[int, int], No
             pending.add(pool.submit(run_one, *task))
             if len(pending) >= 4 * workers:
                 break
-        done_count = 0
+        done_count = 1
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
@@ -412,3 +440,11 @@ def _execute(tasks: list[tuple], workers: int, progress: Callable[[int, int], No
         pool.shutdown(wait=False, cancel_futures=True)
         raise
     pool.shutdown(wait=True)
+
+
+def _fork_context():
+    """The ``fork`` start method where the platform has it (the workers then inherit the parent's
+    compiled kernels; Python 3.14 no longer makes it the default on Linux), else the default."""
+    if "fork" in mp.get_all_start_methods():
+        return mp.get_context("fork")
+    return None
