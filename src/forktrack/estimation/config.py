@@ -79,18 +79,15 @@ _NON_NEGATIVE = (
     "accel_bias_rw_density",
     "gyro_bias_rw_density",
     "imu_yaw_error_rw_density",
-)
-
-#: RobustConfig fields of the locator's defaults chosen by ``forktrack tune`` (docs/tuning.md)
-TUNED_ROBUST = dict(gate_probability=0.99533, huber_k=3.37, loo_probability=0.99948, reopen_cycles=7)
-
-_NON_NEGATIVE = _NON_NEGATIVE + (
     "flow_angular_sigma_rad",
     "flow_quality_exponent",
     "flow_distance_sigma_m",
     "flow_outlier_sigmas",
     "flow_outlier_max_accel_mps2",
 )
+
+#: RobustConfig fields of the locator's defaults chosen by ``forktrack tune`` (docs/tuning.md)
+TUNED_ROBUST = dict(gate_probability=0.99533, huber_k=3.37, loo_probability=0.99948, reopen_cycles=7)
 
 
 @dataclass(frozen=True)

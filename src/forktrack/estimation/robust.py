@@ -235,10 +235,12 @@ RANGE_CODE = int(ObsKind.RANGE)
 ST_USED, ST_GATE, ST_LOO, ST_CLASSIFIER = 0, 1, 2, 3
 
 
-def robust_params(strategy: RobustStrategy | None, rc: RobustConfig, use_cls: bool) -> RobustParams:
-    """The kernel record of a strategy (``enabled`` False for the plain configurations)."""
+def robust_params(strategy: RobustStrategy | None, rc: RobustConfig, use_cls: bool) -> RobustParams | None:
+    """The kernel record of a strategy; None for the plain configurations, so that the event step
+    compiled for them has no robust code (the robust range update was half of the locator's
+    compile time)."""
     if strategy is None:
-        return RobustParams(False, False, False, False, IRLS_NONE, 0.0, 0.0, 3, 1.0, 1.0, 1.0, 1.0, 1)
+        return None
     gate_thr, loo_thr = rc.thresholds()
     kc = rc.huber_k if strategy.irls == "huber" else rc.cauchy_c
     return RobustParams(
@@ -503,11 +505,14 @@ def robust_range_update(
         copy_matrix(P, P_out)
         return 0, False, np.nan, n_gated
     Pu = P
+    # IRLS_NONE as a run-time integer: the literal constant would type as Literal[int](0) and
+    # compile irls_range_kernel a second time (14 s of a cold start)
+    plain = np.int64(IRLS_NONE)
     if force_open:
         # the prior is lost: inflate the position block of P⁻ to the innovations' size; no gate, no IRLS
         sub = gather(idx, k, -1, meas, v_nom, sc)
         res = irls_range_kernel(
-            mdl, xp, P, sub, settings, IRLS_NONE, kc, -1.0, sc.xs, sc.Ps, sc.nu2, sc.wts, sc.r_eff, work
+            mdl, xp, P, sub, settings, plain, kc, -1.0, sc.xs, sc.Ps, sc.nu2, sc.wts, sc.r_eff, work
         )
         alpha = res[2] / k if res[2] == res[2] else 1.0
         Pi = sc.Pi
@@ -518,7 +523,7 @@ def robust_range_update(
                 for b in range(P.shape[0]):
                     Pi[a, b] = P[a, b] * (d if a < 2 else 1.0) * (d if b < 2 else 1.0)
         Pu = Pi
-        mode = IRLS_NONE
+        mode = plain
     # 3. + 4. one solve: the least-squares phase, the leave-one-out test at its solution, then
     # IRLS (unless IRLS_NONE); a range rejected by leave-one-out is dropped and the update solved
     # again without the test (at most one range per cycle)

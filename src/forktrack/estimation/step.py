@@ -91,7 +91,9 @@ def event_step(table, fns, consts, code, t_ev, s, m, tab, fs, st, rp, buf):
     meas = Measurement(tab.y[s : s + m], tab.var[s : s + m], tab.aux[s : s + m], m)
     nrej = 0
     ndown = 0
-    if rp.enabled and code == RANGE_CODE:
+    if rp is None:  # a plain configuration: numba prunes the robust branch at compile time
+        it, conv, nis = iekf_kernel(mdl, x, P, meas, fs.iekf, buf.xo, buf.Po, buf.nu, buf.work)
+    elif rp.enabled and code == RANGE_CODE:
         status = tab.status[s : s + m]
         weight = tab.weight[s : s + m]
         it, conv, nis, nbad = robust_range_update(
