@@ -176,6 +176,7 @@ def test_locate_bag_out_carries_the_building_and_the_estimate_covariance(tmp_pat
         == 0
     )
     assert main(["locate", str(src), "--config", "uwb", "--out", str(loc), "--bag-out", str(out)]) == 0
+    assert json.loads((loc / "locate.json").read_text())["bag_out"] == str(out)  # the result names the bag
     _, msgs = read_building(out)
     # scenario B: the hall's 4 walls and its 2 floor-quality zones (glossy strip, dark dock)
     markers = msgs[0][1].markers

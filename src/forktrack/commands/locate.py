@@ -289,7 +289,6 @@ def locate(
         result["figures"] = [p.name for p in write_trajectory_figure(est, inputs, config, out / "trajectory")]
     if smoothed is not None:
         atomic_write_text(out / "estimate_smoothed.csv", estimate_csv_text(smoothed))
-    atomic_write_text(out / "locate.json", json.dumps(result, indent=2, default=_json_default) + "\n")
     if bag_out is not None:
         from ..io.ros_building import building_cubes_of_meta
         from ..io.rosbag_write import content_of_inputs, write_bag
@@ -297,6 +296,8 @@ def locate(
         content = content_of_inputs(inputs, est)
         write_bag(bag_out, dataclasses.replace(content, building=building_cubes_of_meta(inputs.meta)))
         result["bag_out"] = str(bag_out)
+    # locate.json last, and complete: it names every output (the bag included)
+    atomic_write_text(out / "locate.json", json.dumps(result, indent=2, default=_json_default) + "\n")
     return result
 
 
