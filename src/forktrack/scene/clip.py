@@ -55,6 +55,35 @@ def aabb_miss(pr, k, ax, ay, bx, by):
     return miss_x or max(ay, by) < pr[k, 10] or min(ay, by) > pr[k, 12]
 
 
+@njit(cache=True, inline="always")
+def insert_interval(tin, tout, n, t0, t1):
+    """Insert [t0, t1] into the n intervals ``tin[:n]``, ``tout[:n]`` kept sorted by entry
+    parameter (insertion sort: a link crosses a handful of prisms)."""
+    i = n
+    while i > 0 and tin[i - 1] > t0:
+        tin[i] = tin[i - 1]
+        tout[i] = tout[i - 1]
+        i -= 1
+    tin[i] = t0
+    tout[i] = t1
+
+
+@njit(cache=True, inline="always")
+def union_length(tin, tout, n):
+    """Length of the union of the n intervals sorted by entry parameter (overlaps counted once)."""
+    total = 0.0
+    if n > 0:
+        lo, hi = tin[0], tout[0]
+        for i in range(1, n):
+            if tin[i] > hi:
+                total += hi - lo
+                lo, hi = tin[i], tout[i]
+            elif tout[i] > hi:
+                hi = tout[i]
+        total += hi - lo
+    return total
+
+
 @njit(cache=True)
 def direct_crossings(pr, ax, ay, az, bx, by, bz, tin, tout):
     """Clip A → B against all prisms: (number crossed, length in the single/last crossed prism,
@@ -69,25 +98,9 @@ def direct_crossings(pr, ax, ay, az, bx, by, bz, tin, tout):
         t0, t1 = clip_prism(pr, k, ax, ay, az, dx, dy, dz, 0.0, 1.0)
         if (t1 - t0) * seg > EPS_CROSS_M:
             last = (t1 - t0) * seg
-            i = n  # insertion sort by entry parameter
-            while i > 0 and tin[i - 1] > t0:
-                tin[i] = tin[i - 1]
-                tout[i] = tout[i - 1]
-                i -= 1
-            tin[i] = t0
-            tout[i] = t1
+            insert_interval(tin, tout, n, t0, t1)
             n += 1
-    total = 0.0
-    if n > 0:
-        lo, hi = tin[0], tout[0]
-        for i in range(1, n):
-            if tin[i] > hi:
-                total += hi - lo
-                lo, hi = tin[i], tout[i]
-            elif tout[i] > hi:
-                hi = tout[i]
-        total += hi - lo
-    return n, last, total * seg
+    return n, last, union_length(tin, tout, n) * seg
 
 
 @njit(cache=True)

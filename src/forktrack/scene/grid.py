@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 
 from forktrack.scene.building import Scene
-from forktrack.scene.clip import EPS_CROSS_M, aabb_miss, clip_prism
+from forktrack.scene.clip import EPS_CROSS_M, aabb_miss, clip_prism, insert_interval, union_length
 
 WIDEN_M = 1e-9  #: cells of a segment are widened by this [m] (conservative supercover)
 
@@ -133,25 +133,9 @@ def listed_crossings(pr, ids, m, tin, tout, ax, ay, az, bx, by, bz):
         t0, t1 = clip_prism(pr, k, ax, ay, az, dx, dy, dz, 0.0, 1.0)
         if (t1 - t0) * seg > EPS_CROSS_M:
             last = (t1 - t0) * seg
-            i = n
-            while i > 0 and tin[i - 1] > t0:
-                tin[i] = tin[i - 1]
-                tout[i] = tout[i - 1]
-                i -= 1
-            tin[i] = t0
-            tout[i] = t1
+            insert_interval(tin, tout, n, t0, t1)
             n += 1
-    total = 0.0
-    if n > 0:
-        lo, hi = tin[0], tout[0]
-        for i in range(1, n):
-            if tin[i] > hi:
-                total += hi - lo
-                lo, hi = tin[i], tout[i]
-            elif tout[i] > hi:
-                hi = tout[i]
-        total += hi - lo
-    return n, last, total * seg
+    return n, last, union_length(tin, tout, n) * seg
 
 
 @njit(cache=True)
