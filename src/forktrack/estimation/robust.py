@@ -402,6 +402,18 @@ def irls_range_kernel(
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def row_variance(mdl, H, j, P, start):
+    """``start + H_j P H_jᵀ`` for component j of the compact H (the model's columns): with R_j as
+    ``start`` the range's innovation variance, with 0 its variance under P."""
+    s = start
+    for a in range(mdl.nc):
+        ca = mdl.cols[a]
+        for b in range(mdl.nc):
+            s += H[j, a] * P[ca, mdl.cols[b]] * H[j, b]
+    return s
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def deletion_outlier(mdl, y, var, m, h, H, P_hat):
     """The range whose deletion most reduces the minimum cost, and by how much: at the
     all-ranges solution (x̂, P̂; h, H evaluated there) each range's deletion statistic
@@ -410,12 +422,7 @@ def deletion_outlier(mdl, y, var, m, h, H, P_hat):
     leverage below 1)."""
     best, best_l = -1.0, -1
     for j in range(m):
-        q = 0.0
-        for a in range(mdl.nc):
-            ca = mdl.cols[a]
-            for b in range(mdl.nc):
-                q += H[j, a] * P_hat[ca, mdl.cols[b]] * H[j, b]
-        den = var[j] - q
+        den = var[j] - row_variance(mdl, H, j, P_hat, 0.0)
         if not den > 1e-12 * var[j]:
             continue
         e = y[j] - h[j]
@@ -484,10 +491,7 @@ def robust_range_update(
     for j in range(m):
         if status[j] != ST_USED:
             continue
-        s = v_nom[j]
-        for a in range(mdl.nc):  # position (and the range offset, when estimated)
-            for b in range(mdl.nc):
-                s += H[j, a] * P[mdl.cols[a], mdl.cols[b]] * H[j, b]
+        s = row_variance(mdl, H, j, P, v_nom[j])  # S_jj = H_j P⁻ H_jᵀ + R_j
         v = rng[j] - h[j]
         if v * v / s > rp.gate_thr:
             n_gated += 1
