@@ -57,7 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from forktrack.estimation.linalg import copy_matrix, copy_vector, lu_factor, lu_solve
+from forktrack.estimation.linalg import copy_matrix, copy_vector, lu_factor, lu_solve, lu_solve_matrix
 from forktrack.estimation.motion import wrap_angle
 
 #: largest number of step halvings per iteration (µ ≥ 2⁻¹²).
@@ -280,11 +280,7 @@ def line_search(mdl, y, aux, xp, Pxo, r_var, m, z, zs, gam, tol, zn, xn, hn, Hn)
     for _ in range(MAX_HALVINGS + 1):
         for a in range(nc):
             zn[a] = (1.0 - mu) * z[a] + mu * zs[a]
-        for k in range(xp.shape[0]):
-            s = xp[k]
-            for a in range(nc):
-                s += Pxo[k, a] * zn[a]
-            xn[k] = s
+        state_at(nc, xp, Pxo, zn, xn)
         mdl.fn(xn, m, aux, mdl.consts, hn, Hn)
         gam_n = map_cost(mdl, y, hn, r_var, m, zn, xn, xp)
         if gam_n < gam or gam_n - gam <= tol * gam:
@@ -312,16 +308,22 @@ def predicted_decrease(nc, Poo, J, z, zs, tmp):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def state_at(nc, xp, Pxo, z, out):
+    """The state of information coordinates z: out = x⁻ + P_xo z."""
+    for k in range(xp.shape[0]):
+        s = xp[k]
+        for a in range(nc):
+            s += Pxo[k, a] * z[a]
+        out[k] = s
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def full_step(nc, xp, Pxo, zs, z, xc):
     """The iterate becomes the Gauss-Newton target: z ← z*, x = x⁻ + P_xo z* (no line search:
     taken when the predicted decrease is below the stop tolerance)."""
     for a in range(nc):
         z[a] = zs[a]
-    for k in range(xp.shape[0]):
-        s = xp[k]
-        for a in range(nc):
-            s += Pxo[k, a] * zs[a]
-        xc[k] = s
+    state_at(nc, xp, Pxo, zs, xc)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -344,30 +346,10 @@ def posterior_cov(P, nc, Pxo, J, A, piv, N, PN, P_out):
     """P_out = P⁻ − P_xo N P_xoᵀ, N = (I + J P_oo)⁻¹ J from the last linearisation's J and LU
     factors (module docstring)."""
     n = P.shape[0]
-    # N = A⁻¹ J: the LU solve of lu_solve on all nc columns at once (no row views)
-    for a in range(nc):
+    for a in range(nc):  # N = A⁻¹ J
         for b in range(nc):
             N[a, b] = J[a, b]
-    for j in range(nc):
-        p = piv[j]
-        if p != j:
-            for b in range(nc):
-                t = N[j, b]
-                N[j, b] = N[p, b]
-                N[p, b] = t
-    for i in range(nc):
-        for c in range(i):
-            f = A[i, c]
-            for b in range(nc):
-                N[i, b] -= f * N[c, b]
-    for i in range(nc - 1, -1, -1):
-        for c in range(i + 1, nc):
-            f = A[i, c]
-            for b in range(nc):
-                N[i, b] -= f * N[c, b]
-        inv = 1.0 / A[i, i]
-        for b in range(nc):
-            N[i, b] *= inv
+    lu_solve_matrix(A, piv, nc, N, nc)
     for i in range(n):
         for b in range(nc):
             s = 0.0

@@ -8,8 +8,9 @@ LAPACK call, whose dispatch alone costs more than the arithmetic:
   covariance);
 - :func:`lu_factor` / :func:`lu_solve`: ``P A = L U`` with partial pivoting of a general leading
   k×k block stored in place (unit-lower L below the diagonal, U on and above it, row swaps in
-  ``piv``), then ``x = A⁻¹ b`` — the IEKF's ``I + J P_oo`` (:mod:`forktrack.estimation.iekf`),
-  which is not symmetric.
+  ``piv``), then ``x = A⁻¹ b`` (:func:`lu_solve_matrix`: ``B ← A⁻¹ B``) — the IEKF's
+  ``I + J P_oo`` (:mod:`forktrack.estimation.iekf`), which is not symmetric;
+- :func:`copy_vector` / :func:`copy_matrix`: explicit copies for the kernels' hot loops.
 """
 
 from __future__ import annotations
@@ -105,6 +106,32 @@ def lu_solve(A, piv, k, b):
         for c in range(i + 1, k):
             s -= A[i, c] * b[c]
         b[i] = s / A[i, i]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def lu_solve_matrix(A, piv, k, B, ncol):
+    """B ← A⁻¹ B in place on B's leading k×ncol block with the factors of :func:`lu_factor`
+    (:func:`lu_solve` for every column at once, without taking column views)."""
+    for j in range(k):
+        p = piv[j]
+        if p != j:
+            for b in range(ncol):
+                t = B[j, b]
+                B[j, b] = B[p, b]
+                B[p, b] = t
+    for i in range(k):
+        for c in range(i):
+            f = A[i, c]
+            for b in range(ncol):
+                B[i, b] -= f * B[c, b]
+    for i in range(k - 1, -1, -1):
+        for c in range(i + 1, k):
+            f = A[i, c]
+            for b in range(ncol):
+                B[i, b] -= f * B[c, b]
+        inv = 1.0 / A[i, i]
+        for b in range(ncol):
+            B[i, b] *= inv
 
 
 @njit(cache=True, error_model="numpy", inline="always")
