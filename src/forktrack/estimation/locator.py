@@ -42,6 +42,7 @@ from forktrack.estimation.iekf import IekfSettings
 from forktrack.estimation.initialise import InitInfo, InitWindow, initial_state, window_from_rate
 from forktrack.estimation.models import ObsKind, Rows, check_sorted, registry
 from forktrack.estimation.motion import N_STATE, RANGE_BIAS, StateIndex, StateLayout
+from forktrack.estimation.range_update import range_columns
 from forktrack.estimation.robust import DOWNWEIGHT_LEVEL, LinkEvidence, RangeStatus, robust_params
 from forktrack.estimation.step import Events, FilterSettings, FilterState, MeasTable, Track, run_events
 from forktrack.streams import (
@@ -195,7 +196,8 @@ def run_locator(
     use_cls = strategy is not None and strategy.classifier and evidence is not None
     rp = robust_params(strategy, cfg.robust, use_cls)
     max_m = int(max(4, np.max(ev.count, initial=0)))
-    run_events(registry.model_table(), consts, ev, tab, fs, st, rp, track, max_m)
+    cols = range_columns(consts[int(ObsKind.RANGE)], x0.shape[0])
+    run_events(registry.model_table(), consts, ev, tab, fs, st, rp, track, max_m, cols)
     status, weight = tab.status[:n_range], tab.weight[:n_range]
     # ranges of the batches up to the initial fix: not used, or used by the fix
     bounds = uwb[1]

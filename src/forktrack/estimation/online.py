@@ -53,6 +53,7 @@ from forktrack.estimation.models import ObsKind, flow_from_px4, registry
 from forktrack.estimation.models.flow_quality import FlowOutlierScreen, flow_velocity_variance
 from forktrack.estimation.models.odom import odom_rows
 from forktrack.estimation.motion import IMU_YAW_ERROR, N_STATE, RANGE_BIAS, StateIndex, StateLayout
+from forktrack.estimation.range_update import range_columns
 from forktrack.estimation.robust import RangeStatus, robust_params
 from forktrack.estimation.step import (
     FilterState,
@@ -221,9 +222,10 @@ class OnlineLocator:
         )
         code = registry.model_code(registry.sensor(name).model)
         rp = robust_params(self.strategy, self.cfg.robust, p_soft is not None)
+        cols = range_columns(self._consts[int(ObsKind.RANGE)], self._st.x.shape[0])
         res = single_event_step(
-            registry.model_table(), self._consts, code, float(t), 0, m, tab, self._fs, self._st, rp, self._buf
-        )
+            registry.model_table(), self._consts, code, float(t), 0, m, tab, self._fs, self._st, rp, self._buf, cols
+        )  # fmt: skip
         if name == "uwb":
             self.last_status, self.last_weight = tab.status.copy(), tab.weight.copy()
         self.last = (int(res[0]), bool(res[1]), float(res[2]))

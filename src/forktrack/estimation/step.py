@@ -39,6 +39,7 @@ from forktrack.estimation.iekf import (
 from forktrack.estimation.linalg import copy_matrix, copy_vector
 from forktrack.estimation.models.builtin import ObsKind
 from forktrack.estimation.motion import RANGE_BIAS, predict_inplace
+from forktrack.estimation.range_update import make_range_scratch, range_iekf
 from forktrack.estimation.robust import DOWNWEIGHT_LEVEL, ST_USED, make_scratch, robust_range_update
 
 __all__ = [
@@ -61,7 +62,7 @@ Events = namedtuple("Events", "code t start count")
 FilterSettings = namedtuple("FilterSettings", "q_lin q_ang q_bias iekf")
 FilterState = namedtuple("FilterState", "x P t bad_streak")
 Track = namedtuple("Track", "state cov t code it conv nis rej down P_full")
-StepBuffers = namedtuple("StepBuffers", "work scratch xo Po nu")
+StepBuffers = namedtuple("StepBuffers", "work scratch xo Po nu rw")
 
 
 @njit(cache=True)
@@ -73,10 +74,35 @@ def make_step_buffers(max_m, aux_width, n):
         np.zeros(n),
         np.zeros((n, n)),
         np.zeros(max_m),
+        make_range_scratch(max_m, n),
     )
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
+def range_event(x, P, t_now, t_ev, s, m, meas, consts, cols, fs, out):
+    """A plain range event: predict (x, P) to ``t_ev`` (``t_now`` (1,) advanced), then the range
+    model's specialised IEKF (:func:`~forktrack.estimation.range_update.range_iekf` on the columns
+    ``cols``) over rows s … s+m−1 of ``meas`` = the measurement table's (y, var, aux), and
+    (x, P) ← the posterior; ``out`` = (x_out, P_out, ν, scratch) of the step buffers. Returns
+    ``(iterations, converged, nis)``. The batch loop and the online locator call this instead of
+    :func:`event_step` for ranges without a robust strategy; its arguments are the few arrays it
+    uses (passing the step's whole buffer record, ~40 arrays, to a call costs more than the
+    update)."""
+    dt = t_ev - t_now[0]
+    if dt > 0.0:
+        predict_inplace(x, P, dt, fs.q_lin, fs.q_ang, fs.q_bias)
+        t_now[0] = t_ev
+    y, var, aux = meas
+    xo, Po, nu, rw = out
+    it, conv, nis = range_iekf(
+        x, P, y, var, aux, s, m, consts, cols, fs.iekf.max_iter, fs.iekf.tol, xo, Po, nu, rw
+    )
+    copy_vector(xo, x)
+    copy_matrix(Po, P)
+    return it, conv, nis
+
+
+@njit(cache=True, error_model="numpy")
 def event_step(table, fns, consts, code, t_ev, s, m, tab, fs, st, rp, buf):
     """Predict to ``t_ev`` and update with components ``s:s+m`` of ``tab`` (model ``code``;
     ``fns`` = :func:`~forktrack.estimation.iekf.model_functions` of ``table``).
@@ -87,10 +113,10 @@ def event_step(table, fns, consts, code, t_ev, s, m, tab, fs, st, rp, buf):
     if dt > 0.0:
         predict_inplace(x, P, dt, fs.q_lin, fs.q_ang, fs.q_bias)
         st.t[0] = t_ev
-    mdl = resolve_with(fns, table, code, consts[code], x.shape[0])
-    meas = Measurement(tab.y[s : s + m], tab.var[s : s + m], tab.aux[s : s + m], m)
     nrej = 0
     ndown = 0
+    mdl = resolve_with(fns, table, code, consts[code], x.shape[0])
+    meas = Measurement(tab.y[s : s + m], tab.var[s : s + m], tab.aux[s : s + m], m)
     if rp is None:  # a plain configuration: numba prunes the robust branch at compile time
         it, conv, nis = iekf_kernel(mdl, x, P, meas, fs.iekf, buf.xo, buf.Po, buf.nu, buf.work)
     elif rp.enabled and code == RANGE_CODE:
@@ -131,7 +157,7 @@ def event_step(table, fns, consts, code, t_ev, s, m, tab, fs, st, rp, buf):
 
 
 @njit(cache=True, error_model="numpy")
-def run_events(table, consts, ev, tab, fs, st, rp, track, max_m):
+def run_events(table, consts, ev, tab, fs, st, rp, track, max_m, range_cols):
     """The batch loop: :func:`event_step` for every event, output row e + 1 of ``track``.
 
     The records' arrays are taken into locals once, before the loop: reading an array field of a
@@ -152,11 +178,31 @@ def run_events(table, consts, ev, tab, fs, st, rp, track, max_m):
     nis_out, rej_out, down_out, P_full = track.nis, track.rej, track.down, track.P_full
     x, P, t_now = st.x, st.P, st.t
     with_bias = cov.shape[1] > 3  # the range offset's variance
+    range_consts = consts[RANGE_CODE]
+    range_meas = (tab.y, tab.var, tab.aux)
+    range_out = (buf.xo, buf.Po, buf.nu, buf.rw)
     for e in range(codes.shape[0]):
         c = codes[e]
-        it, conv, nis, nrej, ndown = event_step(
-            table, fns, consts, c, stamps[e], starts[e], counts[e], tab, fs, st, rp, buf
-        )
+        if rp is None and c == RANGE_CODE:
+            it, conv, nis = range_event(
+                x,
+                P,
+                t_now,
+                stamps[e],
+                starts[e],
+                counts[e],
+                range_meas,
+                range_consts,
+                range_cols,
+                fs,
+                range_out,
+            )
+            nrej = 0
+            ndown = 0
+        else:
+            it, conv, nis, nrej, ndown = event_step(
+                table, fns, consts, c, stamps[e], starts[e], counts[e], tab, fs, st, rp, buf
+            )
         r = e + 1
         for k in range(x.shape[0]):
             state[r, k] = x[k]
@@ -179,6 +225,13 @@ def run_events(table, consts, ev, tab, fs, st, rp, track, max_m):
 
 
 @njit(cache=True, error_model="numpy")
-def single_event_step(table, consts, code, t_ev, s, m, tab, fs, st, rp, buf):
-    """:func:`event_step` for one event from Python (the online locator)."""
+def single_event_step(table, consts, code, t_ev, s, m, tab, fs, st, rp, buf, range_cols):
+    """One event from Python (the online locator), dispatched as :func:`run_events` does."""
+    if rp is None and code == RANGE_CODE:
+        meas = (tab.y, tab.var, tab.aux)
+        out = (buf.xo, buf.Po, buf.nu, buf.rw)
+        it, conv, nis = range_event(
+            st.x, st.P, st.t, t_ev, s, m, meas, consts[RANGE_CODE], range_cols, fs, out
+        )
+        return it, conv, nis, 0, 0
     return event_step(table, model_functions(table), consts, code, t_ev, s, m, tab, fs, st, rp, buf)

@@ -1,0 +1,352 @@
+"""The IEKF update of a batch of UWB ranges, specialised to the built-in range model.
+
+The same update as the generic :func:`~forktrack.estimation.iekf.iekf_kernel` with the range
+model of :mod:`forktrack.estimation.models.range` — the same MAP cost Γ, Gauss-Newton steps in
+information coordinates z (x = x⁻ + P_xo z), line search, predicted-decrease stop rule, NIS at the
+prior and posterior ``P = P⁻ − P_xo N P_xoᵀ`` — written for the range model's four columns
+o = (x, y, θ, b) with the model's rows computed in place. A column the model does not use (θ
+without a lever arm, b without the range-offset state) is carried as an inert unit column: its H
+entries and P_xo column are zero and P_oo has 1 on its diagonal, so it adds exact zeros and its z
+stays 0 — the result is that of the reduced system.
+
+The Gauss-Newton target ``z* = (I + J P_oo)⁻¹ (u + J P_oo z)`` (J = Hᵀ R⁻¹ H, u = Hᵀ R⁻¹ (y − h))
+is solved through the symmetric positive-definite ``C = P_oo + P_oo J P_oo = P_oo (I + J P_oo)``:
+
+    d = z* − z = C⁻¹ P_oo (u − z),   predicted decrease dᵀ P_oo (I + J P_oo) d = dᵀ P_oo (u − z),
+    N = (I + J P_oo)⁻¹ J = C⁻¹ (P_oo J)  (symmetrised),
+
+with a Cholesky factor of C (no pivoting: C is SPD whenever P_oo is; a failed factor means a
+corrupt prior, which is returned unchanged with 0 iterations, as the generic kernel does). The
+generic kernel's LU of I + J P_oo gives the same numbers to rounding
+(``tests/test_range_update.py`` compares both on random problems).
+
+Why a specialisation: this update runs once per UWB batch or single range — the locator's most
+frequent event. With the model's four columns fixed at compile time every loop here has a
+constant trip count that LLVM unrolls into registers; the generic kernel's loops over a run-time
+column count, its model call through a function pointer and its work records cost about six times
+the arithmetic (benchmarks/README.md). The generic kernel stays the reference and serves every
+other model.
+
+Frames and units: world-frame metres, θ [rad]; ``aux`` rows (b_x, b_y, b_z) [m] are the anchors,
+``var`` [m²] the range variances.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from forktrack.estimation.iekf import MAX_HALVINGS
+from forktrack.estimation.motion import wrap_angle
+
+#: the range model's columns: x, y, θ and the range offset b
+NCOL = 4
+THETA = 6
+
+# offsets of the scratch vector (make_range_scratch): P_oo, C's Cholesky factor, J, P_oo J, N
+# (4×4 each, row-major), then u, z, z*, the trial z, g = P_oo(u − z), d (4 each); P_xo (n×4)
+# and P_xo N (n×4); then h, H (m×4), 1/r and R⁻¹(y − h) (m each), h and H at the trial point
+O_POO, O_L, O_J, O_PJ, O_N = 0, 16, 32, 48, 64
+O_U, O_Z, O_ZS, O_ZN, O_G, O_D = 80, 84, 88, 92, 96, 100
+O_PXO = 104
+
+
+@njit(cache=True, error_model="numpy")
+def make_range_scratch(max_m, n):
+    """The scratch vector of :func:`range_iekf` for batches of up to ``max_m`` ranges and a state
+    of length ``n``."""
+    return np.zeros(O_PXO + 8 * n + 12 * max_m)
+
+
+@njit(cache=True, error_model="numpy")
+def range_rows(x, aux, s, m, tag_z, lx, ly, rb, cols, w, oh, oH):
+    """h_j and the compact H row on ``cols`` (of x, y, θ, b) of ranges s … s+m−1 at state x into
+    w[oh + j] and w[oH + 4j + a] (models/range.py's equations)."""
+    c = math.cos(x[THETA])
+    sn = math.sin(x[THETA])
+    px = x[0] + lx * c - ly * sn
+    py = x[1] + lx * sn + ly * c
+    tx = -lx * sn - ly * c
+    ty = lx * c - ly * sn
+    b = x[rb] if rb >= 0 else 0.0
+    for j in range(m):
+        dx = px - aux[s + j, 0]
+        dy = py - aux[s + j, 1]
+        dz = tag_z - aux[s + j, 2]
+        d = math.sqrt(dx * dx + dy * dy + dz * dz)
+        w[oh + j] = d + b
+        q = oH + 4 * j
+        inv = 1.0 / d if d > 1e-12 else 0.0
+        for a in range(len(cols)):
+            col = cols[a]
+            if col == 0:
+                w[q + a] = dx * inv
+            elif col == 1:
+                w[q + a] = dy * inv
+            elif col == THETA:
+                w[q + a] = (dx * tx + dy * ty) * inv
+            else:
+                w[q + a] = 1.0
+
+
+@njit(cache=True, error_model="numpy")
+def range_cost(y, var, s, m, w, oh, oz, xn, xp, cols):
+    """Γ = Σ (y − h)²/r + zᵀ(x − x⁻)_o."""
+    g = 0.0
+    for j in range(m):
+        e = y[s + j] - w[oh + j]
+        g += e * e / var[s + j]
+    for a in range(len(cols)):
+        g += w[oz + a] * (xn[cols[a]] - xp[cols[a]])
+    return g
+
+
+@njit(cache=True, error_model="numpy")
+def range_state(xp, w, oz, n, k, out):
+    """out = x⁻ + P_xo z for the z at w[oz:oz+k]."""
+    for i in range(n):
+        q = O_PXO + 4 * i
+        t = xp[i]
+        for a in range(k):
+            t += w[q + a] * w[oz + a]
+        out[i] = t
+
+
+@njit(cache=True, error_model="numpy")
+def information(y, var, s, m, k, w, oh, oH):
+    """J = Hᵀ R⁻¹ H (k×k, stride 4) into w[O_J], u = Hᵀ R⁻¹ (y − h) into w[O_U] (1/r and
+    R⁻¹(y − h) per range in w[oe], w[oe + m], as the generic kernel sums them)."""
+    oe = oH + 4 * m
+    for j in range(m):
+        iv = 1.0 / var[s + j]
+        w[oe + j] = iv
+        w[oe + m + j] = (y[s + j] - w[oh + j]) * iv
+    for a in range(k):
+        t = 0.0
+        for j in range(m):
+            t += w[oH + 4 * j + a] * w[oe + m + j]
+        w[O_U + a] = t
+        for b in range(a + 1):
+            t = 0.0
+            for j in range(m):
+                t += w[oH + 4 * j + a] * w[oH + 4 * j + b] * w[oe + j]
+            w[O_J + 4 * a + b] = t
+            w[O_J + 4 * b + a] = t
+
+
+@njit(cache=True, error_model="numpy")
+def cholesky_c(k, w):
+    """C = P_oo + P_oo J P_oo and its lower Cholesky factor into w[O_L] (P_oo J kept in w[O_PJ]).
+    False if C is not positive definite."""
+    for a in range(k):
+        for b in range(k):
+            t = 0.0
+            for c in range(k):
+                t += w[O_POO + 4 * a + c] * w[O_J + 4 * c + b]
+            w[O_PJ + 4 * a + b] = t
+    for a in range(k):
+        for b in range(a + 1):
+            t = w[O_POO + 4 * a + b]
+            for c in range(k):
+                t += w[O_PJ + 4 * a + c] * w[O_POO + 4 * c + b]
+            w[O_L + 4 * a + b] = t  # C's lower triangle, factored in place below
+    for j in range(k):
+        d = w[O_L + 5 * j]
+        for c in range(j):
+            d -= w[O_L + 4 * j + c] * w[O_L + 4 * j + c]
+        if not d > 0.0:
+            return False
+        d = math.sqrt(d)
+        w[O_L + 5 * j] = d
+        for i in range(j + 1, k):
+            t = w[O_L + 4 * i + j]
+            for c in range(j):
+                t -= w[O_L + 4 * i + c] * w[O_L + 4 * j + c]
+            w[O_L + 4 * i + j] = t / d
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def chol_solve_c(k, w, ob):
+    """w[ob:ob+k] ← C⁻¹ w[ob:ob+k] with the factor in w[O_L]."""
+    for i in range(k):
+        t = w[ob + i]
+        for c in range(i):
+            t -= w[O_L + 4 * i + c] * w[ob + c]
+        w[ob + i] = t / w[O_L + 5 * i]
+    for i in range(k - 1, -1, -1):
+        t = w[ob + i]
+        for c in range(i + 1, k):
+            t -= w[O_L + 4 * c + i] * w[ob + c]
+        w[ob + i] = t / w[O_L + 5 * i]
+
+
+@njit(cache=True, error_model="numpy")
+def newton_direction(k, w):
+    """g = P_oo (u − z) into w[O_G], d = C⁻¹ g into w[O_D], z* = z + d into w[O_ZS]; returns the
+    predicted decrease dᵀg."""
+    for a in range(k):
+        t = 0.0
+        for b in range(k):
+            t += w[O_POO + 4 * a + b] * (w[O_U + b] - w[O_Z + b])
+        w[O_G + a] = t
+        w[O_D + a] = t
+    chol_solve_c(k, w, O_D)
+    pred = 0.0
+    for a in range(k):
+        pred += w[O_D + a] * w[O_G + a]
+        w[O_ZS + a] = w[O_Z + a] + w[O_D + a]
+    return pred
+
+
+@njit(cache=True, error_model="numpy")
+def range_posterior(P, n, k, w, P_out):
+    """P_out = P⁻ − P_xo N P_xoᵀ with N = C⁻¹ (P_oo J), symmetrised, from the last linearisation."""
+    for b in range(k):  # N's column b: C⁻¹ (P_oo J)[:, b]
+        for a in range(k):
+            w[O_G + a] = w[O_PJ + 4 * a + b]
+        chol_solve_c(k, w, O_G)
+        for a in range(k):
+            w[O_N + 4 * a + b] = w[O_G + a]
+    for a in range(k):
+        for b in range(a):
+            t = 0.5 * (w[O_N + 4 * a + b] + w[O_N + 4 * b + a])
+            w[O_N + 4 * a + b] = t
+            w[O_N + 4 * b + a] = t
+    opn = O_PXO + 4 * n
+    for i in range(n):
+        for b in range(k):
+            t = 0.0
+            for a in range(k):
+                t += w[O_PXO + 4 * i + a] * w[O_N + 4 * a + b]
+            w[opn + 4 * i + b] = t
+    for i in range(n):
+        for c in range(i + 1):
+            t = P[i, c]
+            for b in range(k):
+                t -= w[opn + 4 * i + b] * w[O_PXO + 4 * c + b]
+            P_out[i, c] = t
+            P_out[c, i] = t
+
+
+@njit(cache=True, error_model="numpy")
+def load_prior(P, n, cols, w):
+    """P_oo and P_xo of the columns ``cols`` into w (stride 4); z = 0."""
+    k = len(cols)
+    for a in range(k):
+        ca = cols[a]
+        for i in range(n):
+            w[O_PXO + 4 * i + a] = P[i, ca]
+        for b in range(k):
+            w[O_POO + 4 * a + b] = P[ca, cols[b]]
+        w[O_Z + a] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def range_iekf(xp, P, y, var, aux, s, m, consts, cols, max_iter, tol, x_out, P_out, nu_out, w):
+    """IEKF update of (x⁻ = xp, P⁻ = P) with ranges s … s+m−1 of the table arrays ``y``, ``var``,
+    ``aux``; ``consts`` = the range model's (z̄, l_x, l_y, b index) (models/range.py), ``cols``
+    the state columns the ranges observe (a tuple: x, y, then θ with a lever arm, b with the
+    offset; its length is a compile-time constant). Outputs as
+    :func:`~forktrack.estimation.iekf.iekf_kernel`: returns ``(iterations, converged, nis)`` and
+    writes x_out, P_out, ν into nu_out[:m]."""
+    n = xp.shape[0]
+    k = len(cols)
+    tag_z, lx, ly, rb = range_geometry(consts, n)
+    max_halvings = MAX_HALVINGS if max_iter > 0 else 0  # a run-time bound: not unrolled
+    oh = O_PXO + 8 * n
+    oH = oh + m
+    ohn = oH + 6 * m  # after H and information()'s 1/r, R⁻¹(y − h)
+    oHn = ohn + m
+    load_prior(P, n, cols, w)
+    range_rows(xp, aux, s, m, tag_z, lx, ly, rb, cols, w, oh, oH)
+    gam = 0.0
+    for j in range(m):
+        e = y[s + j] - w[oh + j]
+        nu_out[j] = e
+        gam += e * e / var[s + j]
+    for i in range(n):
+        x_out[i] = xp[i]
+    it, converged, nis = 0, False, np.nan
+    while it < max_iter:
+        information(y, var, s, m, k, w, oh, oH)
+        if not cholesky_c(k, w):
+            it = 0
+            break
+        pred = newton_direction(k, w)
+        it += 1
+        if it == 1:  # Woodbury: νᵀS⁻¹ν = Γ(x⁻) − u₀ᵀ P_oo z*₁ = Γ(x⁻) − dᵀg at z = 0
+            nis = gam - pred
+        if gam <= 1e-300:
+            converged = True
+            break
+        if pred <= tol * gam:  # the full step, without evaluating h there
+            for a in range(k):
+                w[O_Z + a] = w[O_ZS + a]
+            range_state(xp, w, O_Z, n, k, x_out)
+            converged = True
+            break
+        mu = 1.0
+        accepted = False
+        gam_n = gam
+        halvings = 0
+        while halvings <= max_halvings:
+            halvings += 1
+            for a in range(k):
+                w[O_ZN + a] = (1.0 - mu) * w[O_Z + a] + mu * w[O_ZS + a]
+            range_state(xp, w, O_ZN, n, k, x_out)
+            range_rows(x_out, aux, s, m, tag_z, lx, ly, rb, cols, w, ohn, oHn)
+            gam_n = range_cost(y, var, s, m, w, ohn, O_ZN, x_out, xp, cols)
+            if gam_n < gam or gam_n - gam <= tol * gam:
+                accepted = gam_n <= gam
+                break
+            mu *= 0.5
+        if not accepted:
+            range_state(xp, w, O_Z, n, k, x_out)
+            converged = True
+            break
+        rel = (gam - gam_n) / gam
+        for a in range(k):
+            w[O_Z + a] = w[O_ZN + a]
+        for j in range(m):
+            w[oh + j] = w[ohn + j]
+        for j in range(4 * m):
+            w[oH + j] = w[oHn + j]
+        gam = gam_n
+        if rel < tol:
+            converged = True
+            break
+    if it == 0:
+        for i in range(n):
+            x_out[i] = xp[i]
+            for c in range(n):
+                P_out[i, c] = P[i, c]
+        return 0, False, nis
+    range_posterior(P, n, k, w, P_out)
+    x_out[THETA] = wrap_angle(x_out[THETA])
+    return it, converged, nis
+
+
+@njit(cache=True, error_model="numpy")
+def range_geometry(consts, n):
+    """(z̄, l_x, l_y, b index) from the range model's constants (models/range.py: a one-element
+    row is the legacy tag height alone, b at index 8 of a longer state)."""
+    if consts.shape[0] > 3:
+        return consts[0], consts[1], consts[2], int(consts[3])
+    return consts[0], 0.0, 0.0, 8 if n > 8 else -1
+
+
+def range_columns(consts: np.ndarray, n: int) -> tuple[int, ...]:
+    """The state columns the range model observes with constants ``consts`` in a state of length
+    ``n``: x, y, then θ when the tag has a lever arm, then b when the state has the range offset.
+    The tuple's length selects :func:`range_iekf`'s compiled specialisation (the locator passes
+    it into its loop, so a run compiles only the one it uses)."""
+    _, lx, ly, rb = range_geometry.py_func(np.asarray(consts, float), n)
+    cols = [0, 1]
+    if lx != 0.0 or ly != 0.0:
+        cols.append(THETA)
+    if rb >= 0:
+        cols.append(int(rb))
+    return tuple(cols)
