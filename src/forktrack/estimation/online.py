@@ -223,9 +223,8 @@ class OnlineLocator:
         code = registry.model_code(registry.sensor(name).model)
         rp = robust_params(self.strategy, self.cfg.robust, p_soft is not None)
         cols = range_columns(self._consts[int(ObsKind.RANGE)], self._st.x.shape[0])
-        res = single_event_step(
-            registry.model_table(), self._consts, code, float(t), 0, m, tab, self._fs, self._st, rp, self._buf, cols
-        )  # fmt: skip
+        table, fs, st, buf = registry.model_table(), self._fs, self._st, self._buf
+        res = single_event_step(table, self._consts, code, float(t), 0, m, tab, fs, st, rp, buf, cols)
         if name == "uwb":
             self.last_status, self.last_weight = tab.status.copy(), tab.weight.copy()
         self.last = (int(res[0]), bool(res[1]), float(res[2]))
