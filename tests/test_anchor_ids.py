@@ -150,3 +150,30 @@ def test_live_pipeline_maps_ranging_numbers_to_string_ids():
     assert len(got) == len(est)
     np.testing.assert_allclose([g[1] for g in got], est.x_m, atol=1e-9)
     np.testing.assert_allclose([g[2] for g in got], est.y_m, atol=1e-9)
+
+
+def test_short_ids_and_long_ids_map_alike_with_unknown_rows():
+    """Ids of one or two characters take the locator's code-point path, longer ones the string
+    path: the same log under both namings gives the same track, the same count of rows with an
+    unknown id, and in ``unknown_anchor: error`` mode the same first unknown row."""
+    from forktrack.errors import DataError
+    from forktrack.estimation import LocatorConfig, run_locator
+
+    def run(ids, unknown, mode="skip"):
+        anchors, ranges = _square_log(ids)
+        aid = ranges.anchor_id.copy().astype(object)
+        aid[[7, 50, 51]] = unknown  # three rows of an id no anchor has
+        ranges = RangeStream(ranges.t_s, as_id_array(aid), ranges.range_m, ranges.rss_dbm,
+                             ranges.seq, ranges.link_class)  # fmt: skip
+        return run_locator(
+            anchors, ranges, None, None, "uwb", LocatorConfig(tag_z_m=1.5, unknown_anchor=mode)
+        )
+
+    short = run(["1", "2", "10", "4"], "9")
+    long = run(["anc-1", "anc-2", "anc-10", "anc-4"], "anc-9")
+    assert short.counts["ranges_unknown_anchor"] == long.counts["ranges_unknown_anchor"] == 3
+    np.testing.assert_array_equal(short.x_m, long.x_m)
+    np.testing.assert_array_equal(short.range_status, long.range_status)
+    for ids, bad in ((["1", "2", "10", "4"], "9"), (["anc-1", "anc-2", "anc-10", "anc-4"], "anc-9")):
+        with pytest.raises(DataError, match=f"unknown anchor id {bad}"):
+            run(ids, bad, mode="error")

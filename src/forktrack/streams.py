@@ -239,6 +239,8 @@ def merge_batches(batch_times: dict[int, np.ndarray]) -> tuple[np.ndarray, np.nd
         times.append(np.asarray(t, dtype=float))
     if not times:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    if len(times) == 1:  # one sensor: its own (sorted) order
+        return codes[0], idx[0]
     t_all = np.concatenate(times)
     c_all = np.concatenate(codes)
     order = np.lexsort((c_all, t_all))

@@ -336,13 +336,37 @@ def _tables(uwb, b0, t0, rows: dict[str, Rows], counts, evidence, kept, strategy
     return tab, Events(codes, t_ev, start, count), rng.shape[0]
 
 
+#: integer anchor ids spanning fewer values than this are mapped through a dense table (one pass
+#: over the log's rows) instead of a sort of the rows
+DENSE_ID_SPAN = 4096
+
+
 def _anchor_rows(anchors: Anchors, ranges: RangeStream, cfg: LocatorConfig, counts) -> np.ndarray:
     """Row of the anchors array for each range row (−1 where the id is unknown and skipped).
     The range ids are canonicalised once per distinct value (a log has millions of rows but a
     handful of ids), then mapped back."""
     raw = np.asarray(ranges.anchor_id)
+    if raw.dtype.kind == "U" and 0 < raw.dtype.itemsize <= 8 and raw.size:
+        # ids of one or two characters (the simulator's "1" … "99"): their code points as one
+        # integer per row, so the integer path below maps them without comparing strings
+        keys = raw.view(np.uint32 if raw.dtype.itemsize == 4 else np.uint64)
+        lo, hi = int(keys.min()), int(keys.max())
+        if hi - lo < DENSE_ID_SPAN:
+            present = np.zeros(hi - lo + 1, bool)
+            present[keys - lo] = True
+            codes = np.flatnonzero(present)
+            lut = np.zeros(hi - lo + 1, np.intp)
+            lut[codes] = np.arange(codes.shape[0])
+            distinct = (codes + lo).astype(keys.dtype).view(raw.dtype)
+            inverse = lut[keys - lo]
+            rows = _anchor_rows_of(anchors, as_id_array(distinct), cfg, counts, inverse)
+            return rows[inverse]
     if raw.dtype.kind in "iu" and raw.size:
-        distinct, inverse = np.unique(raw, return_inverse=True)
+        lo, hi = int(raw.min()), int(raw.max())
+        if hi - lo < DENSE_ID_SPAN:  # small integer ids: every value of lo … hi is a "distinct" id
+            distinct, inverse = np.arange(lo, hi + 1), (raw - lo).astype(np.intp, copy=False)
+        else:
+            distinct, inverse = np.unique(raw, return_inverse=True)
         rows = _anchor_rows_of(anchors, as_id_array(distinct), cfg, counts, inverse)
         return rows[inverse]
     return _anchor_rows_of(anchors, as_id_array(raw), cfg, counts, None)
@@ -379,7 +403,7 @@ def _prepare_ranges(anchors, ranges, range_sigma_m, cfg, counts):
     counts["ranges_total"] = int(r.shape[0])
     counts["ranges_invalid"] = int(np.count_nonzero(~good))
     keep = good & (rows >= 0)
-    if not np.all(sigma[keep] > 0):
+    if not (np.all(sigma > 0) or np.all(sigma[keep] > 0)):
         raise DataError("range sigma must be > 0 for every used range", field="range_sigma_m")
     cycle_bounds = batch_bounds(ranges.t_s, ranges.seq)
     counts["uwb_cycles"] = int(cycle_bounds.shape[0] - 1)
