@@ -9,7 +9,6 @@ import math
 
 import numpy as np
 import pytest
-from numba import njit
 from scipy import stats
 
 from forktrack.errors import DataError, ForktrackError
@@ -25,17 +24,10 @@ from forktrack.estimation import (
     run_locator,
 )
 from forktrack.estimation import observations as obs
-from forktrack.estimation.iekf import IekfSettings, Measurement, make_work, resolve_model
-from forktrack.estimation.models import builtin_aux, registry
-from forktrack.estimation.robust import (
-    RobustParams,
-    deletion_outlier,
-    irls_range_kernel_coded,
-    irls_rho2,
-    irls_weight,
-    make_scratch,
-    robust_range_update_coded,
-)
+from forktrack.estimation.iekf import IekfSettings
+from forktrack.estimation.range_robust import deletion_outlier, irls_rho2, irls_weight, range_irls
+from forktrack.estimation.range_update import make_range_scratch, range_columns, range_iekf
+from forktrack.estimation.robust import RobustParams, make_scratch, robust_range_update
 from forktrack.streams import Anchors, RangeStream
 
 ANCHORS_XYZ = np.array(
@@ -77,26 +69,12 @@ def _update(x, P, y, var, *, gate=False, loo=False, mode=0, cls=False, p_soft=No
     status, weight, nu = np.zeros(m, np.int64), np.zeros(m), np.zeros(m)
     ps = np.zeros(m) if p_soft is None else np.asarray(p_soft, float)
     ph = np.zeros(m) if p_hard is None else np.asarray(p_hard, float)
-    meas = Measurement(y, var, np.ascontiguousarray(anchors, float), m)
-    res = robust_range_update_coded(
-        registry.model_table(),
-        np.array([TAG_Z]),
-        x,
-        P,
-        meas,
-        IekfSettings(50, 1e-4),
-        ps,
-        ph,
-        rp,
-        force_open,
-        xo,
-        Po,
-        nu,
-        status,
-        weight,
-        make_scratch(m, 3, 8),
-        make_work(m, 8),
-    )
+    consts = np.array([TAG_Z])
+    aux = np.ascontiguousarray(anchors, float)
+    res = robust_range_update(
+        x, P, (y, var, aux), 0, m, consts, range_columns(consts, 8), IekfSettings(50, 1e-4), (ps, ph), rp,
+        force_open, (xo, Po, nu), (status, weight), make_scratch(m, 3, 8), make_range_scratch(m, 8),
+    )  # fmt: skip
     return xo, Po, status, weight, res
 
 
@@ -199,31 +177,29 @@ def test_irls_weights_by_hand(e):
 
 
 def test_irls_mode_zero_equals_the_plain_iekf():
+    """IRLS_NONE without the leave-one-out test is the plain range update bit for bit, and the
+    generic IEKF kernel's result to rounding."""
     rng = np.random.default_rng(3)
     x, P = _prior()
     y = _ranges_at((8.2, 6.9)) + rng.normal(0, SIGMA, 6)
     var = np.full(6, SIGMA**2)
+    consts, cols = np.array([TAG_Z]), (0, 1)
     xo, Po, nu, w, r = np.zeros(8), np.zeros((8, 8)), np.zeros(6), np.zeros(6), np.zeros(6)
-    it, conv, nis, _ = irls_range_kernel_coded(
-        registry.model_table(),
-        np.array([TAG_Z]),
-        x,
-        P,
-        Measurement(y, var, ANCHORS_XYZ, 6),
-        IekfSettings(50, 1e-4),
-        0,
-        1.0,
-        xo,
-        Po,
-        nu,
-        w,
-        r,
-        make_work(6, 8),
-    )
-    ref = iekf_update(x, P, y, var, 0, anchors_xyz=ANCHORS_XYZ, tag_z_m=TAG_Z)
-    np.testing.assert_array_equal(xo, ref.x)
-    np.testing.assert_array_equal(Po, ref.P)
-    assert (it, conv, nis) == (ref.iterations, ref.converged, pytest.approx(ref.nis))
+    it, conv, nis, _, loo = range_irls(
+        x, P, y, var, ANCHORS_XYZ, 6, consts, cols, IekfSettings(50, 1e-4), np.int64(0), 1.0, -1.0,
+        (xo, Po, nu), w, r, make_range_scratch(6, 8),
+    )  # fmt: skip
+    xp_, Pp_, nu_ = np.zeros(8), np.zeros((8, 8)), np.zeros(6)
+    ref = range_iekf(x, P, y, var, ANCHORS_XYZ, 0, 6, consts, cols, 50, 1e-4, xp_, Pp_, nu_,
+                     make_range_scratch(6, 8))  # fmt: skip
+    assert loo == -1 and (it, conv, nis) == ref
+    np.testing.assert_array_equal(xo, xp_)
+    np.testing.assert_array_equal(Po, Pp_)
+    np.testing.assert_array_equal(nu, nu_)
+    gen = iekf_update(x, P, y, var, 0, anchors_xyz=ANCHORS_XYZ, tag_z_m=TAG_Z)
+    np.testing.assert_allclose(xo, gen.x, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(Po, gen.P, rtol=1e-9, atol=1e-15)
+    assert (it, conv, nis) == (gen.iterations, gen.converged, pytest.approx(gen.nis))
 
 
 def test_irls_final_weights_match_the_residuals_at_the_solution():
@@ -409,13 +385,14 @@ def test_short_scenario_a_campaign_mitigated_uwb_beats_unmitigated():
     assert sr.screening_summary("uwb") is None
 
 
-@njit(cache=False)
-def _deletion_statistic(table, code, consts, y, var, aux, m, x_hat, P_hat):
-    mdl = resolve_model(table, code, consts, x_hat.shape[0])
-    h = np.zeros(m)
-    H = np.zeros((m, x_hat.shape[0]))
-    mdl.fn(x_hat, m, aux, mdl.consts, h, H)
-    return deletion_outlier(mdl, y, var, m, h, H, P_hat)
+def _deletion_statistic(y, var, m, h, H, cols, P_hat):
+    """deletion_outlier on rows h, compact H (m × len(cols)) laid out as the range kernels' scratch."""
+    oh = 8
+    w = np.zeros(oh + 5 * m)
+    w[oh : oh + m] = h
+    for j in range(m):
+        w[oh + m + 4 * j : oh + m + 4 * j + len(cols)] = H[j]
+    return deletion_outlier(y, var, m, w, oh, oh + m, cols, P_hat)
 
 
 def _map_cost(x, x_prior, P_prior, y, var, lin_H):
@@ -447,11 +424,7 @@ def test_deletion_statistic_is_the_cost_reduction_of_leaving_a_measurement_out()
         keep = np.arange(m) != leave
         sub = iekf_update(x_prior, P_prior, y[keep], var[keep], code, lin_H=lin_H[keep], tol=1e-12)
         drops.append(gam - _map_cost(sub.x, x_prior, P_prior, y[keep], var[keep], lin_H[keep]))
-    aux, consts = builtin_aux(code, m, lin_H=lin_H)
-    table = registry.model_table()
-    best_l, best = _deletion_statistic(
-        table, code, np.ascontiguousarray(consts, float), y, var, np.ascontiguousarray(aux, float), m,
-        full.x, full.P,
-    )  # fmt: skip
+    cols = (0, 1, 4)
+    best_l, best = _deletion_statistic(y, var, m, lin_H @ full.x, lin_H[:, cols], cols, full.P)
     assert best_l == int(np.argmax(drops)) == 3
     assert best == pytest.approx(max(drops), rel=1e-8)

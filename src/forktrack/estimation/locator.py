@@ -20,8 +20,9 @@ code):
    or before the start if the configuration uses the IMU. Nothing is output before; the initial
    fix is the first row, at the window's last stamp;
 4. one numba-compiled loop (:func:`~forktrack.estimation.step.run_events`) walks the events with
-   the one event step (:func:`~forktrack.estimation.step.event_step`: predict to the stamp, update
-   with that event's model, robust policy for ranges). Every processed event gives one output row.
+   the event step of :mod:`forktrack.estimation.step` (predict to the stamp, update with that
+   event's model: ranges through the range model's own IEKF or the robust policy, any other model
+   through the generic IEKF). Every processed event gives one output row.
 
 Configurations (sensors + optional robust strategy) are parsed by
 :func:`~forktrack.estimation.config.parse_config`.

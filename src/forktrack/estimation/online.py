@@ -14,9 +14,10 @@ on equal stamps — the order of :func:`forktrack.streams.merge_batches`):
 * :meth:`OnlineLocator.add_odom` — forward speed [m/s] and yaw rate [rad/s], either may be NaN;
 * :meth:`OnlineLocator.add_measurement` — one event of any registered sensor (y, variances, aux).
 
-The maths is not duplicated: every event goes through :func:`~forktrack.estimation.step.event_step`,
-the one compiled step of run_locator (predict, update with the event's model, robust policy for
-ranges: every configuration, robust ones included, runs live), and the initial
+The maths is not duplicated: every event goes through
+:func:`~forktrack.estimation.step.single_event_step`, the compiled step of run_locator's loop
+(predict, update with the event's model, robust policy for ranges: every configuration, robust
+ones included, runs live), and the initial
 fix is :class:`~forktrack.estimation.initialise.InitWindow`. The cleaning and initialisation rules
 are those of run_locator (its module docstring): invalid rows are dropped and counted; the first
 window of cycles covering ≥ 3 anchors with a non-degenerate geometry initialises (the window W is

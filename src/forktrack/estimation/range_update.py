@@ -245,21 +245,65 @@ def load_prior(P, n, cols, w):
 
 
 @njit(cache=True, error_model="numpy")
-def range_iekf(xp, P, y, var, aux, s, m, consts, cols, max_iter, tol, x_out, P_out, nu_out, w):
-    """IEKF update of (x⁻ = xp, P⁻ = P) with ranges s … s+m−1 of the table arrays ``y``, ``var``,
-    ``aux``; ``consts`` = the range model's (z̄, l_x, l_y, b index) (models/range.py), ``cols``
-    the state columns the ranges observe (a tuple: x, y, then θ with a lever arm, b with the
-    offset; its length is a compile-time constant). Outputs as
-    :func:`~forktrack.estimation.iekf.iekf_kernel`: returns ``(iterations, converged, nis)`` and
-    writes x_out, P_out, ν into nu_out[:m]."""
+def row_offsets(n, m):
+    """Offsets in the scratch of h, H at the iterate and at the trial point for m ranges and a
+    state of length n (after H: 1/r and R⁻¹(y − h), :func:`information`'s)."""
+    oh = O_PXO + 8 * n
+    oH = oh + m
+    ohn = oH + 6 * m
+    return oh, oH, ohn, ohn + m
+
+
+@njit(cache=True, error_model="numpy")
+def line_search(xp, y, r_var, aux, s, m, consts, cols, gam, tol, x_out, w):
+    """Trial z ← (1 − µ)z + µz* (w[O_ZN]) for µ = 1, ½, ¼, … until Γ (variances ``r_var``)
+    decreases; the trial state is left in x_out and its rows at the trial offsets. Returns
+    ``(accepted, Γ_trial)``; a change within ``tol`` relative (either sign) ends the search,
+    accepted if ≤. At most :data:`~forktrack.estimation.iekf.MAX_HALVINGS` halvings."""
     n = xp.shape[0]
     k = len(cols)
     tag_z, lx, ly, rb = range_geometry(consts, n)
-    max_halvings = MAX_HALVINGS if max_iter > 0 else 0  # a run-time bound: not unrolled
-    oh = O_PXO + 8 * n
-    oH = oh + m
-    ohn = oH + 6 * m  # after H and information()'s 1/r, R⁻¹(y − h)
-    oHn = ohn + m
+    _, _, ohn, oHn = row_offsets(n, m)
+    mu = 1.0
+    gam_n = gam
+    halvings = 0
+    while halvings <= MAX_HALVINGS:  # a while loop: a constant trip count would be unrolled
+        halvings += 1
+        for a in range(k):
+            w[O_ZN + a] = (1.0 - mu) * w[O_Z + a] + mu * w[O_ZS + a]
+        range_state(xp, w, O_ZN, n, k, x_out)
+        range_rows(x_out, aux, s, m, tag_z, lx, ly, rb, cols, w, ohn, oHn)
+        gam_n = range_cost(y, r_var, s, m, w, ohn, O_ZN, x_out, xp, cols)
+        if gam_n < gam or gam_n - gam <= tol * gam:
+            return gam_n <= gam, gam_n
+        mu *= 0.5
+    return False, gam_n
+
+
+@njit(cache=True, error_model="numpy")
+def accept_trial(n, m, k, w):
+    """The trial point becomes the iterate: z, h and H copied from the trial slots (x_out already
+    holds the trial state)."""
+    oh, oH, ohn, oHn = row_offsets(n, m)
+    for a in range(k):
+        w[O_Z + a] = w[O_ZN + a]
+    for j in range(m):
+        w[oh + j] = w[ohn + j]
+    for j in range(4 * m):
+        w[oH + j] = w[oHn + j]
+
+
+@njit(cache=True, error_model="numpy")
+def range_iekf(xp, P, y, var, aux, s, m, consts, cols, max_iter, tol, x_out, P_out, nu_out, w):
+    """IEKF update of (x⁻ = xp, P⁻ = P) with ranges s … s+m−1 of the table arrays ``y``, ``var``,
+    ``aux``; ``consts`` = the range model's (z̄, l_x, l_y, b index) (models/range.py), ``cols``
+    the state columns the ranges observe (:func:`range_columns`: a tuple whose length is a
+    compile-time constant). Outputs as :func:`~forktrack.estimation.iekf.iekf_kernel`: returns
+    ``(iterations, converged, nis)`` and writes x_out, P_out, ν into nu_out[:m]."""
+    n = xp.shape[0]
+    k = len(cols)
+    tag_z, lx, ly, rb = range_geometry(consts, n)
+    oh, oH, _, _ = row_offsets(n, m)
     load_prior(P, n, cols, w)
     range_rows(xp, aux, s, m, tag_z, lx, ly, rb, cols, w, oh, oH)
     gam = 0.0
@@ -288,32 +332,13 @@ def range_iekf(xp, P, y, var, aux, s, m, consts, cols, max_iter, tol, x_out, P_o
             range_state(xp, w, O_Z, n, k, x_out)
             converged = True
             break
-        mu = 1.0
-        accepted = False
-        gam_n = gam
-        halvings = 0
-        while halvings <= max_halvings:
-            halvings += 1
-            for a in range(k):
-                w[O_ZN + a] = (1.0 - mu) * w[O_Z + a] + mu * w[O_ZS + a]
-            range_state(xp, w, O_ZN, n, k, x_out)
-            range_rows(x_out, aux, s, m, tag_z, lx, ly, rb, cols, w, ohn, oHn)
-            gam_n = range_cost(y, var, s, m, w, ohn, O_ZN, x_out, xp, cols)
-            if gam_n < gam or gam_n - gam <= tol * gam:
-                accepted = gam_n <= gam
-                break
-            mu *= 0.5
+        accepted, gam_n = line_search(xp, y, var, aux, s, m, consts, cols, gam, tol, x_out, w)
         if not accepted:
-            range_state(xp, w, O_Z, n, k, x_out)
+            range_state(xp, w, O_Z, n, k, x_out)  # back to the iterate
             converged = True
             break
         rel = (gam - gam_n) / gam
-        for a in range(k):
-            w[O_Z + a] = w[O_ZN + a]
-        for j in range(m):
-            w[oh + j] = w[ohn + j]
-        for j in range(4 * m):
-            w[oH + j] = w[oHn + j]
+        accept_trial(n, m, k, w)
         gam = gam_n
         if rel < tol:
             converged = True

@@ -37,8 +37,11 @@ Diagnostics: every range row gets a status (:class:`RangeStatus`) and an effecti
 ``R_l / R_l,eff`` (1 = used as is, 0 = rejected); every update reports how many ranges it rejected
 and down-weighted (weight < :data:`DOWNWEIGHT_LEVEL`).
 
-The base configurations (no strategy) run the plain IEKF kernel; both go through the one event
-step of :mod:`forktrack.estimation.step`.
+The base configurations (no strategy) run the plain range update
+(:func:`~forktrack.estimation.range_update.range_iekf`); both are called by the event step of
+:mod:`forktrack.estimation.step`. The numerics of the blocks (IRLS weights and losses, the gate's
+innovation variances, the deletion statistic, the IRLS IEKF) are in
+:mod:`forktrack.estimation.range_robust`; this module is the strategies and their orchestration.
 """
 
 from __future__ import annotations
@@ -52,28 +55,20 @@ import numpy as np
 from numba import njit
 
 from forktrack.errors import ForktrackError
-from forktrack.estimation.iekf import (
-    Measurement,
-    accept_trial,
-    full_step,
-    line_search,
-    linearise,
-    map_cost,
-    posterior_cov,
-    predicted_decrease,
-    prior_blocks,
-    prior_nis,
-    resolve_model,
-    start_iterate,
-)
 from forktrack.estimation.linalg import copy_matrix, copy_vector
 from forktrack.estimation.models.builtin import ObsKind
-from forktrack.estimation.motion import wrap_angle
+from forktrack.estimation.range_robust import (
+    IRLS_CAUCHY,
+    IRLS_HUBER,
+    IRLS_NONE,
+    range_irls,
+    row_variance,
+)
+from forktrack.estimation.range_update import load_prior, range_geometry, range_rows, row_offsets
 
 #: a range whose effective weight is below this counts as down-weighted (IRLS, inflation).
 DOWNWEIGHT_LEVEL = 0.5
 
-IRLS_NONE, IRLS_HUBER, IRLS_CAUCHY = 0, 1, 2
 #: IRLS loss name → kernel code
 IRLS_CODES = {"none": IRLS_NONE, "huber": IRLS_HUBER, "cauchy": IRLS_CAUCHY}
 
@@ -260,296 +255,133 @@ def robust_params(strategy: RobustStrategy | None, rc: RobustConfig, use_cls: bo
     )
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def irls_weight(mode, e, k):
-    """IRLS weight ψ(e)/e of a standardised residual e: Huber or Cauchy (IRLS_* codes)."""
-    if mode == IRLS_HUBER:
-        a = abs(e)
-        return 1.0 if a <= k else k / a
-    if mode == IRLS_CAUCHY:
-        q = e / k
-        return 1.0 / (1.0 + q * q)
-    return 1.0
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def irls_rho2(mode, e, k):
-    """2ρ(e): the robust loss of a standardised residual (e² for least squares)."""
-    if mode == IRLS_HUBER:
-        a = abs(e)
-        return e * e if a <= k else 2.0 * k * a - k * k
-    if mode == IRLS_CAUCHY:
-        return k * k * math.log1p((e / k) * (e / k))
-    return e * e
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def reweight(mode, kc, y, h, var, m, r_eff, wts):
+@njit(cache=True, error_model="numpy")
+def gate_and_classify(
+    xp, P, meas, s, m, consts, cols, p_soft, p_hard, rp, force_open, status, weight, v_nom, w
+):
+    """Blocks 1 and 2 over ranges s … s+m−1 of the table ``meas`` = (y, var, aux): the classifier's
+    rejections and variance inflation (into ``v_nom``), then the χ² gate per range at the prior
+    with ``S_ll = H_l P⁻ H_lᵀ + R_l``. Returns the number of ranges failing the gate (applied only
+    by strategies with it, and while the track is not lost)."""
+    y, var, aux = meas
     for j in range(m):
-        e = (y[j] - h[j]) / math.sqrt(var[j])
-        w = irls_weight(mode, e, kc)
-        if w < 1e-12:
-            w = 1e-12
-        wts[j] = w
-        r_eff[j] = var[j] / w
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def robust_cost(mode, kc, y, h, var, m, z, xn, xp, mdl):
-    """Γ_ρ = Σ 2ρ(e_l) + zᵀ(x − x⁻)_o (the prior term of :func:`~forktrack.estimation.iekf.map_cost`)."""
-    c = 0.0
+        status[s + j] = ST_USED
+        weight[s + j] = 1.0
+        v_nom[j] = var[s + j]
+    if rp.use_cls:
+        for j in range(m):
+            ph = p_hard[s + j]
+            ps = p_soft[s + j]
+            if ph >= rp.hard_p:
+                status[s + j] = ST_CLASSIFIER
+                weight[s + j] = 0.0
+            elif ph == ph and ps == ps:
+                f = 1.0 + ps * (rp.soft_scale - 1.0) + ph * (rp.hard_scale - 1.0)
+                v_nom[j] = var[s + j] * f
+                weight[s + j] = 1.0 / f
+    n = xp.shape[0]
+    tag_z, lx, ly, rb = range_geometry(consts, n)
+    oh, oH, _, _ = row_offsets(n, m)
+    load_prior(P, n, cols, w)
+    range_rows(xp, aux, s, m, tag_z, lx, ly, rb, cols, w, oh, oH)
+    n_gated = 0
     for j in range(m):
-        c += irls_rho2(mode, (y[j] - h[j]) / math.sqrt(var[j]), kc)
-    for a in range(mdl.nc):
-        q = mdl.cols[a]
-        c += z[a] * (xn[q] - xp[q])
-    return c
+        if status[s + j] != ST_USED:
+            continue
+        v = y[s + j] - w[oh + j]
+        if v * v / row_variance(w, oH, j, len(cols), None, cols, v_nom[j]) > rp.gate_thr:
+            n_gated += 1
+            if rp.use_gate and not force_open:
+                status[s + j] = ST_GATE
+                weight[s + j] = 0.0
+    return n_gated
 
 
 @njit(cache=True, error_model="numpy")
-def irls_range_kernel(
-    mdl, xp, P, meas, settings, mode, kc, loo_thr, x_out, P_out, nu_out, w_out, r_eff, work
-):
-    """IEKF update of ranges (``meas``, model ``mdl``) with IRLS weights (IRLS_HUBER, IRLS_CAUCHY,
-    or IRLS_NONE: plain), in the information form of :mod:`forktrack.estimation.iekf`.
-
-    Returns ``(iterations, converged, nis, cost, loo_out)``: NIS at the prior with the nominal
-    variances, ``cost`` the final Γ (plain) or Γ_ρ (IRLS). ``w_out`` receives the final weights.
-    With ``loo_thr`` > 0 the leave-one-out test runs at the least-squares solution (the end of the
-    plain phase, :func:`deletion_outlier`): if the largest deletion statistic exceeds it, the
-    kernel stops there and returns that range as ``loo_out`` (the caller solves again without
-    it; the other outputs are then not the update's); otherwise ``loo_out`` = −1. IRLS_NONE
-    gives exactly :func:`~forktrack.estimation.iekf.iekf_kernel`'s result. IRLS starts from the
-    plain (least-squares) solution, not from the prior, so a prior far off does not make every
-    range an outlier of the redescending Cauchy loss."""
-    y, var, aux, m = meas.y, meas.var, meas.aux, meas.m
-    max_iter, tol = settings.max_iter, settings.tol
-    # the records' arrays into locals once (a field read inside the loop costs a reference count)
-    h, H, hn, Hn, iv, e, z, zn, zs, xc, xn, Poo, Pxo, J, u, A, piv, N, PN = work
-    prior_blocks(P, mdl.cols, mdl.nc, Poo, Pxo)
-    mdl.fn(xp, m, aux, mdl.consts, h, H)
-    for j in range(m):
-        r_eff[j] = var[j]
-        w_out[j] = 1.0
-    gam = start_iterate(mdl, xp, y, var, m, h, z, xc, nu_out)
-    nis = np.nan
-    rob = gam
-    # phase 0: the plain IEKF (weights 1) to its minimum; phase 1 (IRLS modes): reweight from there
-    phase = 0
-    it, converged = 0, False
-    while it < max_iter:
-        if not linearise(mdl, y, h, H, r_eff, m, z, iv, e, J, u, Poo, A, piv, zs):
-            it = 0
-            break
-        it += 1
-        if it == 1:
-            nis = prior_nis(gam, mdl.nc, u, Poo, zs)
-        done = gam <= 1e-300
-        if not done and phase == 0:
-            pred = predicted_decrease(mdl.nc, Poo, J, z, zs, zn)
-            if pred <= tol * gam:  # the plain IEKF's stop rule: take the full step
-                full_step(mdl.nc, xp, Pxo, zs, z, xc)
-                gam -= pred
-                rob = gam
-                done = True
-                if mode != IRLS_NONE or loo_thr > 0.0:  # IRLS and LOO need h at the LS solution
-                    mdl.fn(xc, m, aux, mdl.consts, h, H)
-        if not done:
-            accepted, gam_n = line_search(mdl, y, aux, xp, Pxo, r_eff, m, z, zs, gam, tol, zn, xn, hn, Hn)
-            if accepted:
-                accept_trial(mdl.nc, m, z, zn, xc, xn, h, hn, H, Hn)
-                if phase == 1:
-                    rob_n = robust_cost(mode, kc, y, h, var, m, z, xc, xp, mdl)
-                    rel = (rob - rob_n) / rob if rob > 0.0 else 0.0
-                    rob = rob_n
-                    reweight(mode, kc, y, h, var, m, r_eff, w_out)
-                    gam = map_cost(mdl, y, h, r_eff, m, z, xc, xp)
-                else:
-                    rel = (gam - gam_n) / gam
-                    gam = gam_n
-                    rob = gam
-                done = rel < tol
-            else:
-                done = True
-        if done:
-            if phase == 0 and loo_thr > 0.0:
-                posterior_cov(P, mdl.nc, Pxo, J, A, piv, N, PN, P_out)  # P̂ of the LS solution
-                loo_l, loo_d = deletion_outlier(mdl, y, var, m, h, H, P_out)
-                if loo_l >= 0 and loo_d > loo_thr:
-                    return it, False, nis, rob, loo_l
-            if mode != IRLS_NONE and phase == 0:
-                phase = 1  # start IRLS at the least-squares solution (h, H are at xc)
-                reweight(mode, kc, y, h, var, m, r_eff, w_out)
-                gam = map_cost(mdl, y, h, r_eff, m, z, xc, xp)
-                rob = robust_cost(mode, kc, y, h, var, m, z, xc, xp, mdl)
-                continue
-            converged = True
-            break
-    if it == 0:
-        copy_vector(xp, x_out)
-        copy_matrix(P, P_out)
-        return 0, False, nis, rob, -1
-    if mode != IRLS_NONE:
-        # covariance at the final iterate with the final weights (h, H are at xc)
-        if not linearise(mdl, y, h, H, r_eff, m, z, iv, e, J, u, Poo, A, piv, zs):
-            copy_vector(xp, x_out)
-            copy_matrix(P, P_out)
-            return 0, False, nis, rob, -1
-    posterior_cov(P, mdl.nc, Pxo, J, A, piv, N, PN, P_out)
-    copy_vector(xc, x_out)
-    x_out[6] = wrap_angle(x_out[6])
-    return it, converged, nis, rob, -1
+def gather(idx, k, meas, s, v_nom, sc):
+    """Ranges s + idx[:k] of the table ``meas`` with the variances ``v_nom[idx]`` into the scratch's
+    contiguous (ys, vs, auxs)."""
+    y, _, aux = meas
+    for q in range(k):
+        j = idx[q]
+        sc.ys[q] = y[s + j]
+        sc.vs[q] = v_nom[j]
+        for c in range(aux.shape[1]):
+            sc.auxs[q, c] = aux[s + j, c]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def row_variance(mdl, H, j, P, start):
-    """``start + H_j P H_jᵀ`` for component j of the compact H (the model's columns): with R_j as
-    ``start`` the range's innovation variance, with 0 its variance under P."""
-    s = start
-    for a in range(mdl.nc):
-        ca = mdl.cols[a]
-        for b in range(mdl.nc):
-            s += H[j, a] * P[ca, mdl.cols[b]] * H[j, b]
-    return s
+@njit(cache=True, error_model="numpy")
+def inflate_lost_prior(xp, P, k, consts, cols, settings, sc, w):
+    """The prior of a lost track (``RobustConfig.reopen_cycles``): P⁻ ← D P⁻ D with D = diag(√α,
+    √α, 1, …), α = NIS / k of a plain update with the k used ranges (when > 1), into sc.Pi."""
+    res = range_irls(xp, P, sc.ys, sc.vs, sc.auxs, k, consts, cols, settings, np.int64(IRLS_NONE), 1.0,
+                     -1.0, (sc.xs, sc.Ps, sc.nu2), sc.wts, sc.r_eff, w)  # fmt: skip
+    alpha = res[2] / k if res[2] == res[2] else 1.0
+    Pi = sc.Pi
+    copy_matrix(P, Pi)
+    if alpha > 1.0:  # position σ × √α, correlations kept
+        d = math.sqrt(alpha)
+        for a in range(P.shape[0]):
+            for b in range(P.shape[0]):
+                Pi[a, b] = P[a, b] * (d if a < 2 else 1.0) * (d if b < 2 else 1.0)
+    return Pi
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def deletion_outlier(mdl, y, var, m, h, H, P_hat):
-    """The range whose deletion most reduces the minimum cost, and by how much: at the
-    all-ranges solution (x̂, P̂; h, H evaluated there) each range's deletion statistic
-    ``D_l = ê_l² / (R_l − H_l P̂ H_lᵀ)`` (ê_l = y_l − h_l(x̂)) — for a linear model exactly
-    Γ − Γ₋ₗ, χ²(1) under the model. Returns ``(l, D_l)`` of the largest (l = −1 if no range has
-    leverage below 1)."""
-    best, best_l = -1.0, -1
-    for j in range(m):
-        den = var[j] - row_variance(mdl, H, j, P_hat, 0.0)
-        if not den > 1e-12 * var[j]:
-            continue
-        e = y[j] - h[j]
-        d = e * e / den
-        if d > best:
-            best = d
-            best_l = j
-    return best_l, best
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def gather(idx, k, skip, meas, var, sc):
-    """Components idx[:k] (except position ``skip``) of ``meas`` with variances ``var`` into the
-    scratch; returns their :class:`Measurement`."""
-    q = 0
-    for j in range(k):
-        if j == skip:
-            continue
-        i = idx[j]
-        sc.ys[q] = meas.y[i]
-        sc.vs[q] = var[i]
-        for c in range(meas.aux.shape[1]):
-            sc.auxs[q, c] = meas.aux[i, c]
-        q += 1
-    return Measurement(sc.ys, sc.vs, sc.auxs, q)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def robust_range_update(
-    mdl, xp, P, meas, settings, p_soft, p_hard, rp, force_open, x_out, P_out, nu, status, weight, sc, work
+    xp, P, meas, s, m, consts, cols, settings, evidence, rp, force_open, out, diag, sc, w
 ):
-    """One robust UWB update over the m ranges of ``meas`` (classifier → gate → LOO → IRLS) with
-    the :class:`RobustParams` ``rp``. Writes per-range ``status`` (ST_* = RangeStatus codes) and
-    ``weight`` (R/R_eff).
+    """One robust UWB update over ranges s … s+m−1 of the table ``meas`` = (y, var, aux)
+    (classifier → gate → LOO → IRLS) with the :class:`RobustParams` ``rp`` on the range model's
+    columns ``cols``; ``evidence`` = (p_soft, p_hard) table columns, ``out`` = (x_out, P_out, ν),
+    ``diag`` = (status, weight) table columns, which receive per-range ST_* codes and R/R_eff.
 
-    ``force_open``: the prior is taken as lost (see ``RobustConfig.reopen_cycles``): P⁻ is inflated
-    and the plain update used. Returns ``(iterations, converged, nis, n_fail)`` with n_fail the
-    ranges (not rejected by the classifier) that fail the χ² gate at the prior — whether or not the
-    strategy applies the gate (the lost-track monitor); iterations 0 with every range rejected."""
-    m = meas.m
-    rng, var = meas.y, meas.var
-    mode = rp.irls_mode
-    kc = rp.irls_k
-    v_nom = sc.v_nom
-    for j in range(m):
-        status[j] = ST_USED
-        weight[j] = 1.0
-        v_nom[j] = var[j]
-    # 1. classifier evidence
-    if rp.use_cls:
-        for j in range(m):
-            ph = p_hard[j]
-            ps = p_soft[j]
-            if ph >= rp.hard_p:
-                status[j] = ST_CLASSIFIER
-                weight[j] = 0.0
-            elif ph == ph and ps == ps:
-                f = 1.0 + ps * (rp.soft_scale - 1.0) + ph * (rp.hard_scale - 1.0)
-                v_nom[j] = var[j] * f
-                weight[j] = 1.0 / f
-    # 2. χ² gate per range at the prior. Always evaluated: the count of failing ranges is the
-    # lost-track monitor; applied only by strategies with the gate and while the prior is not lost
-    n_gated = 0
-    h, H = work.h, work.H
-    mdl.fn(xp, m, meas.aux, mdl.consts, h, H)
-    for j in range(m):
-        if status[j] != ST_USED:
-            continue
-        s = row_variance(mdl, H, j, P, v_nom[j])  # S_jj = H_j P⁻ H_jᵀ + R_j
-        v = rng[j] - h[j]
-        if v * v / s > rp.gate_thr:
-            n_gated += 1
-            if rp.use_gate and not force_open:
-                status[j] = ST_GATE
-                weight[j] = 0.0
+    ``force_open``: the prior is taken as lost: P⁻ inflated, no gate, no IRLS. Returns
+    ``(iterations, converged, nis, n_fail)`` with n_fail the ranges (not rejected by the
+    classifier) failing the χ² gate at the prior — whether or not the strategy applies the gate
+    (the lost-track monitor); iterations 0 with every range rejected."""
+    x_out, P_out, nu = out
+    status, weight = diag
+    var = meas[1]
+    n_gated = gate_and_classify(xp, P, meas, s, m, consts, cols, evidence[0], evidence[1], rp, force_open,
+                                status, weight, sc.v_nom, w)  # fmt: skip
     idx = sc.idx
     k = 0
     for j in range(m):
-        if status[j] == ST_USED:
+        if status[s + j] == ST_USED:
             idx[k] = j
             k += 1
     if k == 0:
         copy_vector(xp, x_out)
         copy_matrix(P, P_out)
         return 0, False, np.nan, n_gated
-    Pu = P
-    # IRLS_NONE as a run-time integer: the literal constant would type as Literal[int](0) and
-    # compile irls_range_kernel a second time (14 s of a cold start)
-    plain = np.int64(IRLS_NONE)
-    if force_open:
-        # the prior is lost: inflate the position block of P⁻ to the innovations' size; no gate, no IRLS
-        sub = gather(idx, k, -1, meas, v_nom, sc)
-        res = irls_range_kernel(
-            mdl, xp, P, sub, settings, plain, kc, -1.0, sc.xs, sc.Ps, sc.nu2, sc.wts, sc.r_eff, work
-        )
-        alpha = res[2] / k if res[2] == res[2] else 1.0
-        Pi = sc.Pi
-        copy_matrix(P, Pi)
-        if alpha > 1.0:  # P⁻ ← D P⁻ D, D = diag(√α, √α, 1, …): position σ × √α, correlations kept
-            d = math.sqrt(alpha)
-            for a in range(P.shape[0]):
-                for b in range(P.shape[0]):
-                    Pi[a, b] = P[a, b] * (d if a < 2 else 1.0) * (d if b < 2 else 1.0)
-        Pu = Pi
-        mode = plain
-    # 3. + 4. one solve: the least-squares phase, the leave-one-out test at its solution, then
-    # IRLS (unless IRLS_NONE); a range rejected by leave-one-out is dropped and the update solved
-    # again without the test (at most one range per cycle)
+    # IRLS_NONE as a run-time integer: the literal would type as Literal[int](0) and compile the
+    # kernel a second time
+    mode = np.int64(IRLS_NONE) if force_open else np.int64(rp.irls_mode)
+    gather(idx, k, meas, s, sc.v_nom, sc)
+    Pu = inflate_lost_prior(xp, P, k, consts, cols, settings, sc, w) if force_open else P
+    # 3. + 4. one solve: the least-squares phase, the leave-one-out test at its solution, then IRLS
+    # (unless IRLS_NONE); a range rejected by leave-one-out is dropped and the update solved again
+    # without the test (at most one range per cycle)
     loo_thr = rp.loo_thr if rp.use_loo else -1.0
     while True:
-        sub = gather(idx, k, -1, meas, v_nom, sc)
-        it, conv, nis, _, out_l = irls_range_kernel(
-            mdl, xp, Pu, sub, settings, mode, kc, loo_thr if k >= rp.loo_min else -1.0,
-            x_out, P_out, sc.nu2, sc.wts, sc.r_eff, work,
+        it, conv, nis, _, out_l = range_irls(
+            xp, Pu, sc.ys, sc.vs, sc.auxs, k, consts, cols, settings, mode, rp.irls_k,
+            loo_thr if k >= rp.loo_min else -1.0, (x_out, P_out, sc.nu2), sc.wts, sc.r_eff, w,
         )  # fmt: skip
         if out_l < 0:
             break
         j = idx[out_l]
-        status[j] = ST_LOO
-        weight[j] = 0.0
+        status[s + j] = ST_LOO
+        weight[s + j] = 0.0
         for q in range(out_l, k - 1):
             idx[q] = idx[q + 1]
         k -= 1
+        gather(idx, k, meas, s, sc.v_nom, sc)
         loo_thr = -1.0
     for q in range(k):
         j = idx[q]
-        weight[j] = var[j] / sc.r_eff[q]
+        weight[s + j] = var[s + j] / sc.r_eff[q]
         nu[j] = sc.nu2[q]
     return it, conv, nis, n_gated
 
@@ -570,42 +402,3 @@ def make_scratch(max_m, aux_width, n):
         np.zeros((n, n)),
         np.zeros((n, n)),
     )
-
-
-@njit(cache=True, error_model="numpy")
-def robust_range_update_coded(
-    table,
-    consts,
-    xp,
-    P,
-    meas,
-    settings,
-    p_soft,
-    p_hard,
-    rp,
-    force_open,
-    x_out,
-    P_out,
-    nu,
-    status,
-    weight,
-    sc,
-    work,
-):
-    """:func:`robust_range_update` with the registry's range model (Python callers, tests)."""
-    mdl = resolve_model(table, RANGE_CODE, consts, xp.shape[0])
-    return robust_range_update(
-        mdl, xp, P, meas, settings, p_soft, p_hard, rp, force_open, x_out, P_out, nu, status, weight, sc, work
-    )
-
-
-@njit(cache=True, error_model="numpy")
-def irls_range_kernel_coded(
-    table, consts, xp, P, meas, settings, mode, kc, x_out, P_out, nu_out, w_out, r_eff, work
-):
-    """:func:`irls_range_kernel` with the registry's range model (Python callers, tests)."""
-    mdl = resolve_model(table, RANGE_CODE, consts, xp.shape[0])
-    res = irls_range_kernel(
-        mdl, xp, P, meas, settings, mode, kc, -1.0, x_out, P_out, nu_out, w_out, r_eff, work
-    )
-    return res[0], res[1], res[2], res[3]

@@ -1,17 +1,25 @@
-"""The one compiled event step of the locator, shared by the batch locator
+"""The compiled event step of the locator, shared by the batch locator
 (:func:`~forktrack.estimation.locator.run_locator`, through :func:`run_events`), every robust
-strategy and the online locator (:class:`~forktrack.estimation.online.OnlineLocator`).
+strategy and the online locator (:class:`~forktrack.estimation.online.OnlineLocator`, through
+:func:`single_event_step`).
 
 An event is ``(model code, stamp t [s], first component s, m components)`` over a measurement
 table (:class:`MeasTable`: per scalar component y, variance, aux row, NLOS evidence, and the
-range diagnostics it receives). :func:`event_step`:
+range diagnostics it receives). Every event first predicts (x, P) to t (x⁻ = F x,
+P⁻ = F P Fᵀ + Q; nothing for dt ≤ 0), then updates by its model:
 
-1. predicts (x, P) to t (x⁻ = F x, P⁻ = F P Fᵀ + Q; nothing for dt ≤ 0);
-2. resolves the event's model from the registry table (compiled function, compact H columns,
-   angle components) with its sensor's constants;
-3. updates with the IEKF (:func:`~forktrack.estimation.iekf.iekf_kernel`) — or, for ranges under
-   a robust strategy (``RobustParams.enabled``), :func:`~forktrack.estimation.robust.robust_range_update`
-   with the lost-track monitor kept in :class:`FilterState` ``bad_streak``.
+- ranges (the locator's most frequent event): :func:`range_event` — the range model's own IEKF
+  (:func:`~forktrack.estimation.range_update.range_iekf`) — or, under a robust strategy,
+  :func:`robust_range_event` (:func:`~forktrack.estimation.robust.robust_range_update`, with the
+  lost-track monitor kept in :class:`FilterState` ``bad_streak``). Both take the range model's
+  state columns as a tuple (``range_cols``, whose length selects the compiled specialisation);
+- any other model: :func:`event_step`, which resolves the model from the registry table (compiled
+  function, compact H columns, angle components) with its sensor's constants and runs the generic
+  IEKF (:func:`~forktrack.estimation.iekf.iekf_kernel`).
+
+:func:`run_events` and :func:`single_event_step` dispatch the same way. The range branches are
+called with the few arrays they use, not with the step's records: passing the buffer record
+(~40 arrays) to a compiled call costs more than a range update.
 
 Records: :class:`FilterSettings` (process noise densities q_lin [m²/s⁵], q_ang [rad²/s³], q_bias
 [m²/s] of the range offset, the IEKF stop rule), :class:`FilterState` (x (n,), P (n, n), n = 8, or
@@ -103,57 +111,55 @@ def range_event(x, P, t_now, t_ev, s, m, meas, consts, cols, fs, out):
 
 
 @njit(cache=True, error_model="numpy")
-def event_step(table, fns, consts, code, t_ev, s, m, tab, fs, st, rp, buf):
-    """Predict to ``t_ev`` and update with components ``s:s+m`` of ``tab`` (model ``code``;
-    ``fns`` = :func:`~forktrack.estimation.iekf.model_functions` of ``table``).
-
+def robust_range_event(x, P, t_now, t_ev, s, m, tab, consts, cols, fs, rp, bad_streak, out, sc):
+    """A range event under the robust strategy ``rp``: predict to ``t_ev``, then
+    :func:`~forktrack.estimation.robust.robust_range_update` over rows s … s+m−1 of ``tab``
+    (statuses and weights into its columns), (x, P) ← the posterior, and the lost-track monitor
+    ``bad_streak`` (1,) advanced: +1 when at least half the ranges fail the gate, else 0.
     Returns ``(iterations, converged, nis, rejected, downweighted)``."""
+    dt = t_ev - t_now[0]
+    if dt > 0.0:
+        predict_inplace(x, P, dt, fs.q_lin, fs.q_ang, fs.q_bias)
+        t_now[0] = t_ev
+    status, weight = tab.status, tab.weight
+    xo, Po, nu, rw = out
+    it, conv, nis, nbad = robust_range_update(
+        x, P, (tab.y, tab.var, tab.aux), s, m, consts, cols, fs.iekf, (tab.p_soft, tab.p_hard), rp,
+        bad_streak[0] >= rp.reopen, (xo, Po, nu), (status, weight), sc, rw,
+    )  # fmt: skip
+    nrej = 0
+    ndown = 0
+    for j in range(s, s + m):
+        if status[j] != ST_USED:
+            nrej += 1
+        elif weight[j] < DOWNWEIGHT_LEVEL:
+            ndown += 1
+    if 2 * nbad >= m and nbad > 0:
+        bad_streak[0] += 1
+    else:
+        bad_streak[0] = 0
+    copy_vector(xo, x)
+    copy_matrix(Po, P)
+    return it, conv, nis, nrej, ndown
+
+
+@njit(cache=True, error_model="numpy")
+def event_step(table, fns, consts, code, t_ev, s, m, tab, fs, st, buf):
+    """Predict to ``t_ev`` and update with components ``s:s+m`` of ``tab`` by the generic IEKF of
+    model ``code`` (``fns`` = :func:`~forktrack.estimation.iekf.model_functions` of ``table``).
+
+    Returns ``(iterations, converged, nis)``."""
     x, P = st.x, st.P
     dt = t_ev - st.t[0]
     if dt > 0.0:
         predict_inplace(x, P, dt, fs.q_lin, fs.q_ang, fs.q_bias)
         st.t[0] = t_ev
-    nrej = 0
-    ndown = 0
     mdl = resolve_with(fns, table, code, consts[code], x.shape[0])
     meas = Measurement(tab.y[s : s + m], tab.var[s : s + m], tab.aux[s : s + m], m)
-    if rp is None:  # a plain configuration: numba prunes the robust branch at compile time
-        it, conv, nis = iekf_kernel(mdl, x, P, meas, fs.iekf, buf.xo, buf.Po, buf.nu, buf.work)
-    elif rp.enabled and code == RANGE_CODE:
-        status = tab.status[s : s + m]
-        weight = tab.weight[s : s + m]
-        it, conv, nis, nbad = robust_range_update(
-            mdl,
-            x,
-            P,
-            meas,
-            fs.iekf,
-            tab.p_soft[s : s + m],
-            tab.p_hard[s : s + m],
-            rp,
-            st.bad_streak[0] >= rp.reopen,
-            buf.xo,
-            buf.Po,
-            buf.nu,
-            status,
-            weight,
-            buf.scratch,
-            buf.work,
-        )
-        for j in range(m):
-            if status[j] != ST_USED:
-                nrej += 1
-            elif weight[j] < DOWNWEIGHT_LEVEL:
-                ndown += 1
-        if 2 * nbad >= m and nbad > 0:
-            st.bad_streak[0] += 1
-        else:
-            st.bad_streak[0] = 0
-    else:
-        it, conv, nis = iekf_kernel(mdl, x, P, meas, fs.iekf, buf.xo, buf.Po, buf.nu, buf.work)
+    it, conv, nis = iekf_kernel(mdl, x, P, meas, fs.iekf, buf.xo, buf.Po, buf.nu, buf.work)
     copy_vector(buf.xo, x)
     copy_matrix(buf.Po, P)
-    return it, conv, nis, nrej, ndown
+    return it, conv, nis
 
 
 @njit(cache=True, error_model="numpy")
@@ -181,27 +187,25 @@ def run_events(table, consts, ev, tab, fs, st, rp, track, max_m, range_cols):
     range_consts = consts[RANGE_CODE]
     range_meas = (tab.y, tab.var, tab.aux)
     range_out = (buf.xo, buf.Po, buf.nu, buf.rw)
-    for e in range(codes.shape[0]):
+    sc, bad_streak = buf.scratch, st.bad_streak
+    for e in range(codes.shape[0]):  # the dispatch of single_event_step
         c = codes[e]
-        if rp is None and c == RANGE_CODE:
-            it, conv, nis = range_event(
-                x,
-                P,
-                t_now,
-                stamps[e],
-                starts[e],
-                counts[e],
-                range_meas,
-                range_consts,
-                range_cols,
-                fs,
-                range_out,
-            )
-            nrej = 0
-            ndown = 0
+        nrej = 0
+        ndown = 0
+        if c == RANGE_CODE:
+            if rp is None:
+                it, conv, nis = range_event(
+                    x, P, t_now, stamps[e], starts[e], counts[e], range_meas, range_consts, range_cols, fs,
+                    range_out,
+                )  # fmt: skip
+            else:
+                it, conv, nis, nrej, ndown = robust_range_event(
+                    x, P, t_now, stamps[e], starts[e], counts[e], tab, range_consts, range_cols, fs, rp,
+                    bad_streak, range_out, sc,
+                )  # fmt: skip
         else:
-            it, conv, nis, nrej, ndown = event_step(
-                table, fns, consts, c, stamps[e], starts[e], counts[e], tab, fs, st, rp, buf
+            it, conv, nis = event_step(
+                table, fns, consts, c, stamps[e], starts[e], counts[e], tab, fs, st, buf
             )
         r = e + 1
         for k in range(x.shape[0]):
@@ -226,12 +230,15 @@ def run_events(table, consts, ev, tab, fs, st, rp, track, max_m, range_cols):
 
 @njit(cache=True, error_model="numpy")
 def single_event_step(table, consts, code, t_ev, s, m, tab, fs, st, rp, buf, range_cols):
-    """One event from Python (the online locator), dispatched as :func:`run_events` does."""
-    if rp is None and code == RANGE_CODE:
-        meas = (tab.y, tab.var, tab.aux)
+    """One event from Python (the online locator), dispatched as :func:`run_events` does.
+    Returns ``(iterations, converged, nis, rejected, downweighted)``."""
+    if code == RANGE_CODE:
         out = (buf.xo, buf.Po, buf.nu, buf.rw)
-        it, conv, nis = range_event(
-            st.x, st.P, st.t, t_ev, s, m, meas, consts[RANGE_CODE], range_cols, fs, out
-        )
-        return it, conv, nis, 0, 0
-    return event_step(table, model_functions(table), consts, code, t_ev, s, m, tab, fs, st, rp, buf)
+        if rp is None:
+            meas = (tab.y, tab.var, tab.aux)
+            it, conv, nis = range_event(st.x, st.P, st.t, t_ev, s, m, meas, consts[code], range_cols, fs, out)
+            return it, conv, nis, 0, 0
+        return robust_range_event(st.x, st.P, st.t, t_ev, s, m, tab, consts[code], range_cols, fs, rp,
+                                  st.bad_streak, out, buf.scratch)  # fmt: skip
+    it, conv, nis = event_step(table, model_functions(table), consts, code, t_ev, s, m, tab, fs, st, buf)
+    return it, conv, nis, 0, 0
