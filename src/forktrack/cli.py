@@ -492,6 +492,41 @@ def channel_replica_cmd(
     typer.echo(f"wrote {out}/replica.json and {s['figures'][0]}")
 
 
+@channel_app.command("cv")
+def channel_cv_cmd(
+    data: DataArgs,
+    out: Annotated[Path, typer.Option("--out", help="Output directory (cv.json, fold profiles).")],
+    folds: Annotated[int, typer.Option("--folds", help="K: folds over the placements (2 … placements).")] = 5,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of folds, fits and draws.")] = 0,
+    realisations: Annotated[
+        int, typer.Option("--realisations", help="Simulated realisations per fold (≥ 2).")
+    ] = 50,
+    nlos_hard_offset: Annotated[
+        str, typer.Option("--nlos-hard-offset", help="As channel fit: zero | fit | path.")
+    ] = "path",
+    path_rule: Annotated[str, typer.Option("--path-rule", help="As fit: strongest | first.")] = "first",
+    trials: Annotated[int, typer.Option("--trials", min=1, help="Optuna trials per class+quantity.")] = 12,
+    workers: Annotated[int, typer.Option("--workers", min=1, help="Processes (parallel studies).")] = 1,
+    link_offsets: Annotated[
+        bool, typer.Option("--link-offsets/--no-link-offsets", help="Two-level model (as channel fit).")
+    ] = True,
+    range_column: RangeColumn = "dist_m",
+) -> None:
+    """K-fold cross-validation over the replica's placements: every placement held out once,
+    refitted on the other folds; pooled out-of-fold KS / W1 per class against the model's own
+    noise floor."""
+    from .channel.fit import FitConfig
+    from .commands.channel_cv import cv_lines, cv_to_dir
+
+    cfg = FitConfig(seed=seed, trials=trials, workers=workers, nlos_hard_offset=nlos_hard_offset,
+                    path_rule=path_rule, link_offsets=link_offsets)  # fmt: skip
+    s = cv_to_dir(data, cfg, out, folds=folds, seed=seed, realisations=realisations,
+                  range_column=range_column, progress=lambda m: typer.echo(m, err=True))  # fmt: skip
+    for line in cv_lines(s):
+        typer.echo(line)
+    typer.echo(f"wrote {out}/cv.json")
+
+
 @app.command(
     "ros-node",
     add_help_option=False,

@@ -138,7 +138,8 @@ def apartment_plan(root: str | Path) -> dict[str, Any]:
             "fit_residual_max_m": float(resid.max()), "m_per_pt": scale}  # fmt: skip
 
 
-def _placements(root: Path) -> tuple[dict[int, tuple[int, int]], dict[int, str]]:
+def placements(root: Path) -> tuple[dict[int, tuple[int, int]], dict[int, str]]:
+    """Per file id of the data set its (anchor, tag) locations, and its label (``labels.csv``)."""
     with open(root / "original" / "pairs.csv", newline="") as f:
         pairs = {
             int(r["file_number"]): (int(r["anchor_location"]), int(r["tag_location"]))
@@ -161,7 +162,7 @@ def class_confusion(
     root = Path(root)
     plan = apartment_plan(root)
     scene = build_scene(plan["walls"])
-    pairs, labels = _placements(root)
+    pairs, labels = placements(root)
     matrix = np.zeros((3, 4), dtype=int)  # rows: data-set label class, columns: tracer class
     links = []
     for fid in sorted(pairs):
@@ -200,7 +201,7 @@ def replica_comparison(
     tracer settings of :func:`class_confusion` (``conf``, ``table``: its result and the data, when
     already at hand). A profile with ``link_offsets`` gets one persistent offset per placement from
     :func:`placement_field` (two-level model). Returns the JSON-ready summary and the per-label
-    error samples."""
+    error samples (``_samples``; ``_by_link``: file id → (measured, simulated or None) errors)."""
     import copy
 
     from ..sensors.uwb import simulate_ranges
@@ -213,6 +214,7 @@ def replica_comparison(
     field = placement_field(profile, conf["links"], seed)
     meas: dict[str, list] = {k: [] for k in LINK_CLASS_NAMES[:3]}
     sim: dict[str, list] = {k: [] for k in LINK_CLASS_NAMES[:3]}
+    by_link: dict[int, tuple[np.ndarray, np.ndarray | None]] = {}
     for link in conf["links"]:
         group = f"{KOLAKOWSKI_PREFIX}{link['file_id']}"
         rows = table.group == group
@@ -223,6 +225,7 @@ def replica_comparison(
         e = table.error_m[rows]
         meas[link["label"]].append(e)
         link["measured_error_mean_m"], link["measured_error_std_m"] = float(e.mean()), float(e.std())
+        by_link[link["file_id"]] = (e, None)
         c = LINK_CLASS_NAMES.index(link["tracer"])
         if c == 3:
             continue
@@ -232,6 +235,7 @@ def replica_comparison(
                             np.full((n, 1), link["path_m"]), profile, rng, **kw)  # fmt: skip
         es = s.range_m - link["distance_m"]
         sim[link["label"]].append(es)
+        by_link[link["file_id"]] = (e, es)
         link["simulated_error_mean_m"] = float(es.mean()) if es.size else None
         link["simulated_error_std_m"] = float(es.std()) if es.size else None
     cat = {k: (np.concatenate(v) if v else np.empty(0)) for k, v in meas.items()}
@@ -240,7 +244,7 @@ def replica_comparison(
     conf["two_level"] = field is not None
     conf["compared_groups"] = "all" if groups is None else sorted(groups)
     conf["range_error_m"] = {k: compare(cat[k], cat_s[k]) for k in cat}
-    return conf | {"_samples": (cat, cat_s)}
+    return conf | {"_samples": (cat, cat_s), "_by_link": by_link}
 
 
 def placement_field(profile, links: list[dict], seed: int) -> dict[int, np.ndarray] | None:

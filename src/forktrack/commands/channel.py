@@ -22,30 +22,11 @@ def fit_to_file(data: Sequence[str | Path], out: Path, cfg, *, name: str | None 
                 range_column: str = "dist_m", progress=None) -> dict[str, Any]:  # fmt: skip
     """Read the data sets, hold out groups, fit (:func:`forktrack.channel.fit.fit_profile`), write
     the profile YAML to ``out``; return a short report (rows, CV scores per class)."""
-    try:
-        from .. import channel
-        from ..channel import fit as fitmod
-        from ..channel.datasets import read_all
-    except ImportError as e:  # pragma: no cover - only without the `fit` extra
-        raise DataError(f"`channel fit` needs the fit extra (pip install 'forktrack[fit]'): {e}") from None
-    for mod in ("sklearn", "optuna"):
-        try:
-            __import__(mod)
-        except ImportError:
-            raise DataError(f"`channel fit` needs {mod}: pip install 'forktrack[fit]'") from None
-    table = read_all(data, range_column=range_column)
-    held_groups = fitmod.holdout_groups(table, cfg.holdout, cfg.seed)
-    held = np.isin(table.group, held_groups)
-    geometry, floor = None, None
-    if cfg.nlos_hard_offset == "path":
-        counts = np.bincount(table.link_class[~held], minlength=3)[:3]
-        fitted = ~held & np.isin(table.link_class, np.flatnonzero(counts >= fitmod.MIN_CLASS_ROWS))
-        floor = fitmod.power_floor(table.select(fitted), cfg)  # of the measured RSS, before any loss term
-        table, geometry = _traced_nlos_hard(table, data, held, cfg.path_rule, cfg.link_offsets)
-    profile = fitmod.fit_profile(
-        table.select(~held), cfg, name=name or out.stem, held=table.select(held), held_groups=held_groups,
-        progress=progress, nlos_hard_geometry=geometry, rss_floor_dbm=floor,
-    )  # fmt: skip
+    from .. import channel
+    from ..channel import fit as fitmod
+
+    profile, table, held = fit_held_out(data, cfg, name=name or out.stem, range_column=range_column,
+                                        progress=progress)  # fmt: skip
     out.parent.mkdir(parents=True, exist_ok=True)
     channel.save_profile(profile, out)
     report = {"profile": str(out), "rows": len(table), "held_out_rows": int(held.sum()), "classes": {}}
@@ -59,6 +40,39 @@ def fit_to_file(data: Sequence[str | Path], out: Path, cfg, *, name: str | None 
                for s in ("cv_nll", "baseline_cv_nll", "holdout_nll")},
         }  # fmt: skip
     return report
+
+
+def fit_held_out(data: Sequence[str | Path], cfg, *, name: str, range_column: str = "dist_m",
+                 progress=None, held_groups: list[str] | None = None, table=None):  # fmt: skip
+    """Fit a profile on the data sets' rows outside the held-out groups: ``held_groups`` when given
+    (cross-validation folds), else the seeded ``cfg.holdout`` split. ``table``: the data, when
+    already read. Everything learned (curves, power floor, the NLOS-hard geometry summary and loss
+    slope) comes from the training rows only. Returns (profile, table, held-out row mask)."""
+    try:
+        from ..channel import fit as fitmod
+        from ..channel.datasets import read_all
+    except ImportError as e:  # pragma: no cover - only without the `fit` extra
+        raise DataError(f"`channel fit` needs the fit extra (pip install 'forktrack[fit]'): {e}") from None
+    for mod in ("sklearn", "optuna"):
+        try:
+            __import__(mod)
+        except ImportError:
+            raise DataError(f"`channel fit` needs {mod}: pip install 'forktrack[fit]'") from None
+    table = table if table is not None else read_all(data, range_column=range_column)
+    if held_groups is None:
+        held_groups = fitmod.holdout_groups(table, cfg.holdout, cfg.seed)
+    held = np.isin(table.group, held_groups)
+    geometry, floor = None, None
+    if cfg.nlos_hard_offset == "path":
+        counts = np.bincount(table.link_class[~held], minlength=3)[:3]
+        fitted = ~held & np.isin(table.link_class, np.flatnonzero(counts >= fitmod.MIN_CLASS_ROWS))
+        floor = fitmod.power_floor(table.select(fitted), cfg)  # of the measured RSS, before any loss term
+        table, geometry = _traced_nlos_hard(table, data, held, cfg.path_rule, cfg.link_offsets)
+    profile = fitmod.fit_profile(
+        table.select(~held), cfg, name=name, held=table.select(held), held_groups=list(held_groups),
+        progress=progress, nlos_hard_geometry=geometry, rss_floor_dbm=floor,
+    )  # fmt: skip
+    return profile, table, held
 
 
 def _traced_nlos_hard(table, data, held: np.ndarray, path_rule: str, with_loss: bool = False):
@@ -208,6 +222,7 @@ def replica_to_dir(data: str | Path, profile_name: str, out: Path, *, seed: int 
     orders = {}
     for key in ("order1", "order2_diffraction"):
         both[key].pop("_samples")
+        both[key].pop("_by_link")
         orders[key] = both[key]
     summary = dict(orders["order1"]) | {"orders": orders, "split": both["split"], "figures": [fig.name]}
     _atomic_json(summary, out / "replica.json")
