@@ -414,6 +414,13 @@ def channel_fit_cmd(
     link_correlation: Annotated[
         float, typer.Option("--link-correlation", min=0.01, help="Per-link field correlation length [m].")
     ] = 1.0,
+    through_wall: Annotated[
+        bool,
+        typer.Option(
+            "--through-wall/--no-through-wall",
+            help="With path: time NLOS-hard links above a learned detour loss through the walls.",
+        ),
+    ] = False,
 ) -> None:
     """Fit per-class offset / σ / RSS curves: MLPs chosen by optuna TPE on grouped-CV likelihood."""
     from .channel.fit import FitConfig
@@ -422,7 +429,7 @@ def channel_fit_cmd(
     cfg = FitConfig(
         seed=seed, trials=trials, folds=folds, holdout=holdout, workers=workers,
         base=None if base == "none" else base, nlos_hard_offset=nlos_hard_offset, path_rule=path_rule,
-        link_offsets=link_offsets, link_correlation_m=link_correlation,
+        link_offsets=link_offsets, link_correlation_m=link_correlation, through_wall=through_wall,
     )  # fmt: skip
     report = fit_with_progress(data, out, cfg, name=name, range_column=range_column)
     for line in fit_report_lines(report):
@@ -510,6 +517,9 @@ def channel_cv_cmd(
     link_offsets: Annotated[
         bool, typer.Option("--link-offsets/--no-link-offsets", help="Two-level model (as channel fit).")
     ] = True,
+    through_wall: Annotated[
+        bool, typer.Option("--through-wall/--no-through-wall", help="As channel fit (learned threshold).")
+    ] = False,
     range_column: RangeColumn = "dist_m",
 ) -> None:
     """K-fold cross-validation over the replica's placements: every placement held out once,
@@ -519,7 +529,7 @@ def channel_cv_cmd(
     from .commands.channel_cv import cv_lines, cv_to_dir
 
     cfg = FitConfig(seed=seed, trials=trials, workers=workers, nlos_hard_offset=nlos_hard_offset,
-                    path_rule=path_rule, link_offsets=link_offsets)  # fmt: skip
+                    path_rule=path_rule, link_offsets=link_offsets, through_wall=through_wall)  # fmt: skip
     s = cv_to_dir(data, cfg, out, folds=folds, seed=seed, realisations=realisations,
                   range_column=range_column, progress=lambda m: typer.echo(m, err=True))  # fmt: skip
     for line in cv_lines(s):

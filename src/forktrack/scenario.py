@@ -241,6 +241,9 @@ class SceneOptions(_Model):
     frequency_ghz: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = 6.4896
     relative_permittivity: Annotated[float, Field(ge=1, le=100, allow_inf_nan=False)] = 5.24
     path_rule: Literal["strongest", "first"] = "strongest"
+    #: NLOS-hard links losing more than this [dB] are timed through the walls (None: off;
+    #: `channel fit --through-wall` learns it: extras.nlos_hard_geometry.through_wall.threshold_db)
+    through_wall_db: NonNegative | None = None
     #: which kernel traces (same results): by scene size, brute force, or the grid (paper model only)
     tracer: Literal["auto", "brute_force", "grid"] = "auto"
 
@@ -259,6 +262,7 @@ class SceneOptions(_Model):
             "permittivity": self.relative_permittivity,
             "path_rule": self.path_rule,
             "tracer": self.tracer,
+            **({} if self.through_wall_db is None else {"through_wall_db": self.through_wall_db}),
         }
 
 

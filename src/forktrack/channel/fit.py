@@ -76,6 +76,8 @@ class FitConfig:
     max_range_m: float | None = None  #: override of the data-derived usable range [m]
     link_offsets: bool = True  #: two-level model: per-link persistent offset + noise (.link_fit)
     link_correlation_m: float = 1.0  #: correlation length of the per-link field [m]
+    #: with "path": NLOS-hard links losing more than a learned threshold timed through the walls
+    through_wall: bool = False
 
 
 def _sub_seed(seed: int, *keys: int) -> int:

@@ -180,6 +180,7 @@ def class_confusion(
             "label": LINK_CLASS_NAMES[c_true], "tracer": LINK_CLASS_NAMES[c_sim],
             "path_kind": PathKind(int(tr.path_kind[0, 0])).name.lower(),
             "distance_m": float(tr.distance_m[0, 0]), "path_m": path if np.isfinite(path) else None,
+            "crossed_m": float(tr.crossed_m[0, 0]),
             "loss_db": loss if np.isfinite(loss) else None,
         })  # fmt: skip
     return {

@@ -16,6 +16,7 @@ means [dBm] (b ≈ −1 and c ≈ −1 would be free space plus the tracer's int
 from __future__ import annotations
 
 import itertools
+import math
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,8 @@ from .validate import ks_statistic, wasserstein1
 EXTENDED = {"max_bounces": 2, "diffraction": True}
 #: the paper's model (the defaults)
 ORDER1 = {"max_bounces": 1, "diffraction": False}
+#: path kind of an NLOS-hard link timed through the walls (:func:`through_wall`)
+THROUGH_WALL = "through_wall"
 _HARD = int(LinkClass.NLOS_HARD)
 
 
@@ -59,13 +62,85 @@ def with_traced_paths(
     (``trace``, default :data:`EXTENDED`) when the tracer calls that placement NLOS-hard; and the
     traced links."""
     links = traced_hard_paths(root, trace)
+    return over_paths(table, links), links
+
+
+def over_paths(table: MeasurementTable, links: dict[str, dict]) -> MeasurementTable:
+    """The table with every NLOS-hard row's distance replaced by the ``path_m`` of its placement's
+    link (group → link) when that link is traced NLOS-hard."""
     dist = table.true_dist_m.copy()
     for g in np.unique(table.group[table.link_class == _HARD]):
         link = links.get(str(g))
         if link is not None and link["tracer"] == "nlos_hard":
             dist[(table.group == g) & (table.link_class == _HARD)] = link["path_m"]
     cols = {k: getattr(table, k) for k in ("range_m", "rss_dbm", "fp_dbm", "link_class", "group", "source")}
-    return MeasurementTable(true_dist_m=dist, **cols, provenance=table.provenance), links
+    return MeasurementTable(true_dist_m=dist, **cols, provenance=table.provenance)
+
+
+def through_wall(links: list[dict], threshold_db: float | None,
+                 permittivity: float | None = None) -> list[dict]:  # fmt: skip
+    """Copies of the traced links in which every NLOS-hard link whose indirect path loses more than
+    ``threshold_db`` [dB] is timed along the direct segment through the walls instead, delayed by
+    the walls' refraction: path_m = d + (√ε_r − 1)·w, w the wall thickness the segment crosses
+    [m] (group index √ε_r of a lossless dielectric slab), path_kind ``through_wall`` (its class,
+    and its traced loss ℓ for the RSS, stay). None: no change; 0: every NLOS-hard link.
+    ``permittivity``: ε_r of the walls, default the tracer's (concrete, 5.24)."""
+    from ..scene.through_wall import through_wall_path_m
+    from ..scene.tracer import CONCRETE_PERMITTIVITY
+
+    eps = CONCRETE_PERMITTIVITY if permittivity is None else permittivity
+    out = []
+    for k in links:
+        k = dict(k)
+        if (threshold_db is not None and k["tracer"] == "nlos_hard" and k["loss_db"] is not None
+                and k["loss_db"] > threshold_db):  # fmt: skip
+            wall = float(through_wall_path_m(k["distance_m"], k["crossed_m"], eps))
+            k |= {"path_m": wall, "path_kind": THROUGH_WALL, "detour_m": k["path_m"]}
+        out.append(k)
+    return out
+
+
+def for_profile(conf: dict[str, Any], profile) -> dict[str, Any]:
+    """``conf`` (:func:`~.replica.class_confusion`) with the links as ``profile`` times them: the
+    through-wall threshold its fit learned (``extras.nlos_hard_geometry.through_wall``) applied."""
+    geometry = (profile.extras or {}).get("nlos_hard_geometry", {})
+    t = (geometry.get("through_wall") or {}).get("threshold_db")
+    return conf if t is None else conf | {"links": through_wall(conf["links"], t)}
+
+
+def choose_through_wall(table: MeasurementTable, links: dict[str, dict]) -> dict[str, Any]:
+    """The loss threshold of :func:`through_wall`, learned from ``table``'s (training) NLOS-hard
+    placements traced NLOS-hard: per placement g its mean measured range r̄_g, direct distance
+    d_g, traced path L_g and loss ℓ_g; for a threshold t the timed path is T_g = d_g if ℓ_g > t
+    else L_g, and the score is the leave-one-placement-out mean absolute error of the residuals
+    r̄_g − T_g about the median of the other placements' residuals [m] (T_g through the walls as
+    :func:`through_wall` times it). Candidates: no threshold (∞, the geodesic always), the
+    midpoints between consecutive sorted ℓ_g, and 0 (every link through the walls); the smallest
+    score wins, ties to the larger t (the geodesic model)."""
+    rows = []
+    for g in np.unique(table.group[table.link_class == _HARD]):
+        k = links.get(str(g))
+        if k is None or k["tracer"] != "nlos_hard" or k["loss_db"] is None:
+            continue
+        sel = (table.group == g) & (table.link_class == _HARD)
+        wall = through_wall([k], 0.0)[0]["path_m"]
+        rows.append((float(table.range_m[sel].mean()), wall, k["path_m"], k["loss_db"]))
+    if len(rows) < 3:
+        return {"threshold_db": None, "candidates": [], "placements": len(rows)}
+    r, wall, path, loss = (np.array(c) for c in zip(*rows, strict=True))
+    ls = np.sort(loss)
+    cands = [math.inf, *((0.5 * (ls[1:] + ls[:-1]))[::-1]), 0.0]
+    scores = []
+    for t in cands:
+        res = r - np.where(loss > t, wall, path)
+        loo = [abs(res[i] - np.median(np.delete(res, i))) for i in range(len(res))]
+        scores.append(float(np.mean(loo)))
+    best = int(np.argmin(scores))  # first minimum: candidates run from ∞ downwards
+    t = cands[best]
+    return {"threshold_db": None if math.isinf(t) else float(t), "placements": len(rows),
+            "candidates": [[None if math.isinf(c) else float(c), v]
+                           for c, v in zip(cands, scores, strict=True)],
+            "criterion": "LOO mean |residual − median of the others| [m]"}  # fmt: skip
 
 
 def net_of_loss(table: MeasurementTable, links: dict[str, dict], slope: float) -> MeasurementTable:
@@ -145,7 +220,7 @@ def side_by_side(root: str | Path, profile, extended_profile, *, seed: int, spli
     out: dict[str, Any] = {"split": "all" if groups is None else "holdout"}
     extended = dict(geometry.get("tracer", EXTENDED))
     for key, prof, trace in (("order1", profile, ORDER1), ("order2_diffraction", extended_profile, extended)):
-        conf = class_confusion(root, **trace)
+        conf = for_profile(class_confusion(root, **trace), prof)
         out[key] = replica_comparison(root, prof, seed=seed, groups=groups, conf=conf, table=table, **trace)
         if realisations > 0:
             out[key]["realisations"] = over_realisations(root, prof, conf, table, groups, trace,

@@ -67,7 +67,8 @@ def fit_held_out(data: Sequence[str | Path], cfg, *, name: str, range_column: st
         counts = np.bincount(table.link_class[~held], minlength=3)[:3]
         fitted = ~held & np.isin(table.link_class, np.flatnonzero(counts >= fitmod.MIN_CLASS_ROWS))
         floor = fitmod.power_floor(table.select(fitted), cfg)  # of the measured RSS, before any loss term
-        table, geometry = _traced_nlos_hard(table, data, held, cfg.path_rule, cfg.link_offsets)
+        table, geometry = _traced_nlos_hard(table, data, held, cfg.path_rule, cfg.link_offsets,
+                                            cfg.through_wall)  # fmt: skip
     profile = fitmod.fit_profile(
         table.select(~held), cfg, name=name, held=table.select(held), held_groups=list(held_groups),
         progress=progress, nlos_hard_geometry=geometry, rss_floor_dbm=floor,
@@ -75,16 +76,23 @@ def fit_held_out(data: Sequence[str | Path], cfg, *, name: str, range_column: st
     return profile, table, held
 
 
-def _traced_nlos_hard(table, data, held: np.ndarray, path_rule: str, with_loss: bool = False):
+def _traced_nlos_hard(table, data, held: np.ndarray, path_rule: str, with_loss: bool = False,
+                      with_through_wall: bool = False):  # fmt: skip
     """NLOS-hard distances → traced path lengths of the Kolakowski replica (order 2 + diffraction),
     and the geometry summary (per path kind, on the training rows) stored in the profile. With
     ``with_loss`` (the two-level model) the NLOS-hard RSS is fitted net of s·ℓ, s the training
-    placements' RSS slope over the interaction loss ℓ (the sensor adds s·ℓ back)."""
+    placements' RSS slope over the interaction loss ℓ (the sensor adds s·ℓ back). With
+    ``with_through_wall`` the links losing more than a threshold learned from the training
+    placements (:func:`~forktrack.channel.replica_paths.choose_through_wall`) are timed through
+    the walls (L = d)."""
     from ..channel.replica_paths import (
         EXTENDED,
+        choose_through_wall,
         kolakowski_root,
         net_of_loss,
+        over_paths,
         path_kind_summary,
+        through_wall,
         with_traced_paths,
     )
     from ..scene.tracer import PATH_RULES
@@ -93,8 +101,15 @@ def _traced_nlos_hard(table, data, held: np.ndarray, path_rule: str, with_loss: 
         raise DataError(f"must be one of {', '.join(PATH_RULES)}, got {path_rule!r}", field="--path-rule")
     trace = {**EXTENDED, "path_rule": path_rule}
     traced, links = with_traced_paths(table, kolakowski_root(list(data)), trace)
+    choice = None
+    if with_through_wall:
+        choice = choose_through_wall(table.select(~held), links)
+        links = dict(zip(links, through_wall(list(links.values()), choice["threshold_db"]), strict=True))
+        traced = over_paths(table, links)
     summary = path_kind_summary(traced.select(~held), links)
     geometry = {"scene": "kolakowski-2018-apartment replica", "tracer": trace, **summary}
+    if choice is not None:
+        geometry["through_wall"] = choice
     if with_loss and summary["rss_model"] is not None:
         slope = summary["rss_model"]["c_per_db_of_interaction"]
         traced = net_of_loss(traced, links, slope)

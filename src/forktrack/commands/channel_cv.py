@@ -50,7 +50,7 @@ def cross_validate(data: Sequence[str | Path], cfg, *, folds: int, seed: int, re
     from ..channel.crossval import fold_seed, placement_folds, run_folds
     from ..channel.datasets import read_all
     from ..channel.replica import class_confusion, replica_comparison
-    from ..channel.replica_paths import EXTENDED, ORDER1, kolakowski_root
+    from ..channel.replica_paths import EXTENDED, ORDER1, for_profile, kolakowski_root
     from .channel import fit_held_out
 
     if realisations < 2:
@@ -81,13 +81,19 @@ def cross_validate(data: Sequence[str | Path], cfg, *, folds: int, seed: int, re
 
     def simulate(profile, test: list, s: int, k: int) -> dict[int, np.ndarray]:
         r = replica_comparison(root, profile, seed=fold_seed(s, k), groups=[group[f] for f in test],
-                               conf=conf, table=table, **trace)  # fmt: skip
+                               conf=for_profile(conf, profile), table=table, **trace)  # fmt: skip
         return {fid: es for fid, (_, es) in r["_by_link"].items() if es is not None}
 
     seeds = list(range(seed, seed + realisations + 1))
-    _, sims = run_folds(fold_list, fit, simulate, seeds)
+    models, sims = run_folds(fold_list, fit, simulate, seeds)
     measured = {fid: table.error_m[table.group == group[fid]] for fid in ranged}
-    return summarise(measured, sims, conf, fold_list, label) | {
+    oof = {}  # every placement's link as the model of its fold times it
+    for model, test in zip(models, fold_list, strict=True):
+        oof |= {k["file_id"]: k for k in for_profile(conf, model)["links"] if k["file_id"] in test}
+    thresholds = [(m.extras.get("nlos_hard_geometry", {}).get("through_wall") or {}).get("threshold_db")
+                  for m in models]  # fmt: skip
+    return summarise(measured, sims, conf | {"links": list(oof.values())}, fold_list, label) | {
+        "fold_through_wall_db": thresholds if cfg.through_wall else None,
         "folds": folds, "seed": seed, "seeds": [seeds[0], seeds[-1]], "tracer": trace,
         "fit": {"nlos_hard_offset": cfg.nlos_hard_offset, "path_rule": cfg.path_rule,
                 "link_offsets": cfg.link_offsets, "trials": cfg.trials, "seed": cfg.seed},
@@ -127,8 +133,8 @@ def summarise(measured: dict, sims: list[dict], conf: dict, fold_list: list, lab
 
 def cv_to_dir(data: Sequence[str | Path], cfg, out: Path, **kw) -> dict[str, Any]:
     """:func:`cross_validate`, written to ``out/cv.json`` (fold profiles in ``out/folds/``)."""
-    out.mkdir(parents=True, exist_ok=True)
     summary = cross_validate(data, cfg, out=out, **kw)
+    out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "cv.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
     return summary
 

@@ -80,9 +80,11 @@ class PathKind(IntEnum):
     REFLECTION = 2  #: one specular wall bounce
     DOUBLE_REFLECTION = 3  #: two specular bounces (image of an image)
     DIFFRACTION = 4  #: around one vertical edge (or both corners of one wall end)
+    #: the direct segment through the walls, delayed by their refraction (``through_wall_db``)
+    THROUGH_WALL = 5
 
 
-_K_NONE, _K_DIRECT, _K_R1, _K_R2, _K_DIFF = (np.int8(k) for k in PathKind)
+_K_NONE, _K_DIRECT, _K_R1, _K_R2, _K_DIFF = (np.int8(k) for k in list(PathKind)[:5])
 
 
 class TraceOptions(NamedTuple):
@@ -141,8 +143,8 @@ class LinkTrace:
         return np.bincount(self.link_class.ravel().astype(np.int64), minlength=4)[:4]
 
     def kind_counts(self) -> np.ndarray:
-        """(5,) int64 number of links per :class:`PathKind` code."""
-        return np.bincount(self.path_kind.ravel().astype(np.int64), minlength=5)[:5]
+        """(6,) int64 number of links per :class:`PathKind` code."""
+        return np.bincount(self.path_kind.ravel().astype(np.int64), minlength=6)[:6]
 
 
 @njit(cache=True)
@@ -372,6 +374,7 @@ def trace_links(
     permittivity: float = CONCRETE_PERMITTIVITY,
     path_rule: str = "strongest",
     tracer: str = "auto",
+    through_wall_db: float | None = None,
 ) -> LinkTrace:
     """Classify every (tag position, anchor) link and compute its path length.
 
@@ -382,6 +385,9 @@ def trace_links(
     searched; ``frequency_hz`` (carrier, for the knife-edge loss) and ``permittivity`` (ε_r of
     every face, for the Fresnel loss) set the interaction losses; ``path_rule`` ("strongest" or
     "first") says which path of the extended search wins. Rules and equations: module docstring.
+    ``through_wall_db`` (None: off): an NLOS-hard link whose indirect path loses more than this
+    [dB] is timed along the direct segment through the walls instead
+    (:func:`forktrack.scene.through_wall.time_through_walls`).
 
     ``tracer`` picks the kernel; both give bit-identical results. "brute_force" visits every
     prism and face per link; "grid" (:mod:`forktrack.scene.grid_tracer`) visits only those near
@@ -392,6 +398,18 @@ def trace_links(
     anchors = _as_points(anchors_xyz, "anchors_xyz", allow_single=False)
     opts = _options(soft_max_thickness_m, max_range_m, max_bounces, diffraction, frequency_hz, permittivity,
                     path_rule)  # fmt: skip
+    if through_wall_db is not None and not (math.isfinite(through_wall_db) and through_wall_db >= 0.0):
+        raise ValueError(f"through_wall_db must be None or finite and >= 0, got {through_wall_db}")
+    trace = _trace(scene, tags, anchors, opts, tracer, max_bounces, diffraction)
+    if through_wall_db is None:
+        return trace
+    from forktrack.scene.through_wall import time_through_walls
+
+    return time_through_walls(trace, through_wall_db, permittivity)
+
+
+def _trace(scene: Scene, tags, anchors, opts: TraceOptions, tracer: str, max_bounces: int,
+           diffraction: bool) -> LinkTrace:  # fmt: skip
     if _use_grid(scene, tracer, max_bounces, diffraction):
         from forktrack.scene.grid_tracer import grid_trace
 
