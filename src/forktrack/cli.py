@@ -421,6 +421,9 @@ def channel_fit_cmd(
             help="With path: time NLOS-hard links above a learned detour loss through the walls.",
         ),
     ] = False,
+    nlos_hard_curve: Annotated[
+        str, typer.Option("--nlos-hard-curve", help="mlp (TPE) | constant NLOS-hard excess and spread.")
+    ] = "mlp",
 ) -> None:
     """Fit per-class offset / σ / RSS curves: MLPs chosen by optuna TPE on grouped-CV likelihood."""
     from .channel.fit import FitConfig
@@ -430,6 +433,7 @@ def channel_fit_cmd(
         seed=seed, trials=trials, folds=folds, holdout=holdout, workers=workers,
         base=None if base == "none" else base, nlos_hard_offset=nlos_hard_offset, path_rule=path_rule,
         link_offsets=link_offsets, link_correlation_m=link_correlation, through_wall=through_wall,
+        nlos_hard_curve=nlos_hard_curve,
     )  # fmt: skip
     report = fit_with_progress(data, out, cfg, name=name, range_column=range_column)
     for line in fit_report_lines(report):
@@ -520,6 +524,7 @@ def channel_cv_cmd(
     through_wall: Annotated[
         bool, typer.Option("--through-wall/--no-through-wall", help="As channel fit (learned threshold).")
     ] = False,
+    nlos_hard_curve: Annotated[str, typer.Option("--nlos-hard-curve", help="mlp | constant.")] = "mlp",
     range_column: RangeColumn = "dist_m",
 ) -> None:
     """K-fold cross-validation over the replica's placements: every placement held out once,
@@ -529,7 +534,8 @@ def channel_cv_cmd(
     from .commands.channel_cv import cv_lines, cv_to_dir
 
     cfg = FitConfig(seed=seed, trials=trials, workers=workers, nlos_hard_offset=nlos_hard_offset,
-                    path_rule=path_rule, link_offsets=link_offsets, through_wall=through_wall)  # fmt: skip
+                    path_rule=path_rule, link_offsets=link_offsets, through_wall=through_wall,
+                    nlos_hard_curve=nlos_hard_curve)  # fmt: skip
     s = cv_to_dir(data, cfg, out, folds=folds, seed=seed, realisations=realisations,
                   range_column=range_column, progress=lambda m: typer.echo(m, err=True))  # fmt: skip
     for line in cv_lines(s):

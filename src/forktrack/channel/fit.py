@@ -52,6 +52,8 @@ LAM_MAX = 100.0  #: strongest L2 weight searched (≈ constant curves)
 #: chosen model is never worse in CV than the simplest one
 SIMPLE_TRIAL = {f"{pre}{k}": v for pre in ("mean_", "var_")
                 for k, v in (("layers", 1), ("units", 2), ("activation", "tanh"), ("lam", 10.0))}  # fmt: skip
+#: the only trial of ``nlos_hard_curve="constant"``: the strongest L2 weight, constant curves
+CONSTANT_TRIAL = {**SIMPLE_TRIAL, "mean_lam": LAM_MAX, "var_lam": LAM_MAX}
 Progress = Callable[[str, int, int], None]  # (description, trials done, trials in all) → None
 
 
@@ -78,6 +80,9 @@ class FitConfig:
     link_correlation_m: float = 1.0  #: correlation length of the per-link field [m]
     #: with "path": NLOS-hard links losing more than a learned threshold timed through the walls
     through_wall: bool = False
+    #: NLOS-hard curves: "mlp" (chosen by TPE as the other classes) or "constant" (one strongly
+    #: regularised net per quantity, ≈ a constant excess and spread: no dependence on L)
+    nlos_hard_curve: str = "mlp"
 
 
 def _sub_seed(seed: int, *keys: int) -> int:
@@ -211,8 +216,10 @@ def baseline_cv_nll(y: np.ndarray, folds) -> float:
     return total / sum(len(te) for _, te in folds)
 
 
-def _study(d, y, groups, seed: int, cfg: FitConfig, tick: Callable[[], None]) -> dict[str, Any]:
-    """One TPE study; the refitted best model with its scores."""
+def _study(d, y, groups, seed: int, cfg: FitConfig, tick: Callable[[], None],
+           constant: bool = False) -> dict[str, Any]:  # fmt: skip
+    """One TPE study; the refitted best model with its scores (``constant``: the one trial
+    :data:`CONSTANT_TRIAL`)."""
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -231,8 +238,8 @@ def _study(d, y, groups, seed: int, cfg: FitConfig, tick: Callable[[], None]) ->
     study = optuna.create_study(
         direction="minimize", sampler=sampler, pruner=optuna.pruners.MedianPruner(n_startup_trials=3)
     )
-    study.enqueue_trial(SIMPLE_TRIAL)
-    study.optimize(objective, n_trials=cfg.trials, callbacks=[lambda s, t: tick()])
+    study.enqueue_trial(CONSTANT_TRIAL if constant else SIMPLE_TRIAL)
+    study.optimize(objective, n_trials=1 if constant else cfg.trials, callbacks=[lambda s, t: tick()])
     bp = study.best_params
     params = {k: {f: bp[f"{pre}{f}"] for f in ("layers", "units", "activation", "lam")}
               for k, pre in (("mean", "mean_"), ("log_var", "var_"))}  # fmt: skip
@@ -252,9 +259,11 @@ def _study_job(job: tuple, cfg: FitConfig, queue: Any = None) -> dict[str, Any]:
     from threadpoolctl import threadpool_limits
 
     key, d, y, groups, seed = job
+    constant = key[0] == "nlos_hard" and cfg.nlos_hard_curve == "constant"
     with threadpool_limits(1):
         return _study(
-            d, y, groups, seed, cfg, (lambda: queue.put(key)) if queue is not None else lambda: None
+            d, y, groups, seed, cfg, (lambda: queue.put(key)) if queue is not None else lambda: None,
+            constant,
         )
 
 
@@ -352,6 +361,8 @@ def fit_profile(
     from .. import __version__
     from . import get_profile
 
+    if cfg.nlos_hard_curve not in ("mlp", "constant"):
+        raise DataError(f"must be mlp or constant, got {cfg.nlos_hard_curve!r}", field="--nlos-hard-curve")
     if cfg.nlos_hard_offset not in NLOS_HARD_OFFSETS:
         raise DataError(f"nlos_hard_offset must be zero, fit or path, got {cfg.nlos_hard_offset!r}")
     held = held if held is not None else train.select(np.zeros(len(train), bool))
