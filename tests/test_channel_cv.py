@@ -4,6 +4,7 @@ the CLI's bad input."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -181,3 +182,25 @@ def test_the_threshold_is_learned_from_the_training_placements():
     # when every placement follows its geodesic, the geodesic (no threshold) is kept
     geo_rows = [(d, np.full(5, links[f"g{i}"]["path_m"] + 0.5)) for i, (d, _) in enumerate(rows)]
     assert choose_through_wall(_table(geo_rows), links)["threshold_db"] is None
+
+
+def test_constant_nlos_hard_curve_is_flat_at_the_mean_excess():
+    from forktrack.channel.fit import FitConfig, fit_profile
+
+    rng = np.random.default_rng(5)
+    rows = []  # 6 placements, residual 0.1·d + placement offset: a slope an MLP could follow
+    for d in (2.0, 3.0, 4.0, 5.0, 6.0, 7.0):
+        rows.append((d, d + 0.1 * d + 0.05 * rng.normal() + 0.02 * rng.normal(size=40)))
+    table = _table(rows)
+    cfg = FitConfig(seed=0, trials=6, folds=3, nlos_hard_offset="fit", nlos_hard_curve="constant",
+                    link_offsets=False)  # fmt: skip
+    prof = fit_profile(table, cfg, name="flat")
+    inside = (prof.grid_m >= 2.5) & (prof.grid_m <= 7.0)
+    off = prof.offset_m[2][inside]
+    assert np.ptp(off) < 0.05 and np.mean(off) == pytest.approx(np.mean(table.error_m), abs=0.05)
+    trials = prof.extras["classes"]["nlos_hard"]["range"]["trials"]
+    assert trials["complete"] + trials["pruned"] == 1  # the one constant trial, not 6
+    tpe = fit_profile(table, dataclasses.replace(cfg, nlos_hard_curve="mlp"), name="tpe")
+    assert np.ptp(tpe.offset_m[2][inside]) > 0.2  # TPE's curve follows the 0.1·d slope
+    with pytest.raises(DataError, match="--nlos-hard-curve"):
+        fit_profile(table, FitConfig(nlos_hard_curve="wiggly"), name="x")
