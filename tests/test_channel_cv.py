@@ -204,3 +204,18 @@ def test_constant_nlos_hard_curve_is_flat_at_the_mean_excess():
     assert np.ptp(tpe.offset_m[2][inside]) > 0.2  # TPE's curve follows the 0.1·d slope
     with pytest.raises(DataError, match="--nlos-hard-curve"):
         fit_profile(table, FitConfig(nlos_hard_curve="wiggly"), name="x")
+
+
+def test_the_scene_key_reaches_the_tracer_and_is_checked(write_scenario, scenario_dict):
+    from forktrack.errors import ScenarioError
+    from forktrack.scenario import load_scenario
+
+    default = load_scenario(write_scenario(scenario_dict), check_route=False).scenario.scene
+    assert default.through_wall_db is None and "through_wall_db" not in default.trace_kwargs()
+    scenario_dict["scene"] = {"max_bounces": 2, "diffraction": True, "through_wall_db": 54.5}
+    kw = load_scenario(write_scenario(scenario_dict), check_route=False).scenario.scene.trace_kwargs()
+    assert kw["through_wall_db"] == 54.5
+    scenario_dict["scene"] = {"through_wall_db": -3.0}
+    path = write_scenario(scenario_dict)
+    with pytest.raises(ScenarioError, match=r"scene\.through_wall_db"):
+        load_scenario(path, check_route=False)
