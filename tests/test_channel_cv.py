@@ -219,3 +219,20 @@ def test_the_scene_key_reaches_the_tracer_and_is_checked(write_scenario, scenari
     path = write_scenario(scenario_dict)
     with pytest.raises(ScenarioError, match=r"scene\.through_wall_db"):
         load_scenario(path, check_route=False)
+
+
+def test_a_profile_times_the_replica_links_with_its_learned_threshold():
+    from forktrack.channel import get_profile
+    from forktrack.channel.replica_paths import for_profile
+
+    links = [{"file_id": 1, "tracer": "nlos_hard", "distance_m": 3.0, "path_m": 5.0, "crossed_m": 0.2,
+              "loss_db": 50.0, "path_kind": "diffraction"},
+             {"file_id": 2, "tracer": "nlos_hard", "distance_m": 3.0, "path_m": 3.5, "crossed_m": 0.2,
+              "loss_db": 20.0, "path_kind": "diffraction"}]  # fmt: skip
+    conf = {"links": links}
+    base = get_profile("gtec-2020")
+    assert for_profile(conf, base) is conf  # no learned threshold: the links as traced
+    geo = {"nlos_hard_geometry": {"through_wall": {"threshold_db": 40.0}}}
+    timed = for_profile(conf, dataclasses.replace(base, extras=geo))["links"]
+    assert timed[0]["path_m"] == pytest.approx(3.0 + (math.sqrt(5.24) - 1.0) * 0.2)
+    assert timed[1] == links[1] and links[0]["path_m"] == 5.0  # the input is not modified
