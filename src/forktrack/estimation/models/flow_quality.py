@@ -80,6 +80,21 @@ def flow_velocity_variance(quality, distance_m, integration_time_s, cfg, u=None)
 
 
 @njit(cache=True, error_model="numpy")
+def small_median(v, n):
+    """The median of v[:n] (sorted in place by insertion: the screen's few dozen values), as
+    ``np.median`` computes it: the middle value, or the mean of the two middle ones."""
+    for i in range(1, n):
+        t = v[i]
+        j = i - 1
+        while j >= 0 and v[j] > t:
+            v[j + 1] = v[j]
+            j -= 1
+        v[j + 1] = t
+    h = n // 2
+    return v[h] if n % 2 else 0.5 * (v[h - 1] + v[h])
+
+
+@njit(cache=True, error_model="numpy")
 def screen_row(hist, n_hist, t_s, ux, uy, var, n_sigma, max_accel):
     """One row through the screen (module docstring). ``hist`` (K, 4) holds the accepted rows
     (t, u_x, u_y, Var u), oldest first, ``n_hist`` how many; returns (accepted, new n_hist) and
@@ -102,12 +117,17 @@ def screen_row(hist, n_hist, t_s, ux, uy, var, n_sigma, max_accel):
                     d = tc[j] - tc[i]
                     slopes[n] = (hist[j, c] - hist[i, c]) / d if d > 0 else 0.0
                     n += 1
-            b = np.median(slopes)
-            a = np.median(hist[:, c] - b * tc)
+            b = small_median(slopes, slopes.shape[0])
+            resid = np.empty(k)
+            for i in range(k):
+                resid[i] = hist[i, c] - b * tc[i]
+            a = small_median(resid, k)
             if abs(u - (a + b * x)) > bound:
                 return False, n_hist
-    if n_hist == k:
-        hist[:-1] = hist[1:].copy()
+    if n_hist == k:  # drop the oldest (explicit copies: a slice assignment compiles numba's shape check)
+        for i in range(k - 1):
+            for c in range(4):
+                hist[i, c] = hist[i + 1, c]
         n_hist -= 1
     hist[n_hist, 0] = t_s
     hist[n_hist, 1] = ux
@@ -119,7 +139,7 @@ def screen_row(hist, n_hist, t_s, ux, uy, var, n_sigma, max_accel):
 @njit(cache=True, error_model="numpy")
 def _screen_all(t_s, u, var, n_sigma, max_accel):
     hist = np.zeros((OUTLIER_HISTORY, 4))
-    n_hist = 0
+    n_hist = np.int64(0)  # not the literal 0, which would compile screen_row a second time
     keep = np.zeros(t_s.shape[0], np.bool_)
     for r in range(t_s.shape[0]):
         keep[r], n_hist = screen_row(hist, n_hist, t_s[r], u[r, 0], u[r, 1], var[r], n_sigma, max_accel)
