@@ -10,7 +10,9 @@ posterior (P⁻ = F P Fᵀ + Q, :mod:`forktrack.estimation.motion`) and split in
   (e = x⁻ − truth; 1 if P⁻ is right, > 1 over-confident);
 - the measurement's calibration: mean (y − h(x_true))² / R per component (1 if R is right).
 
-Variants: ``shipped`` (the LocatorConfig defaults), ``no-quality`` (σ(q) law off, σ_0 alone),
+Variants: ``shipped`` (the LocatorConfig defaults), ``no-screen`` (flow outlier screen off: on a
+clean floor it only truncates the NIS, tests/test_flow_consistency.py), ``no-quality`` (σ(q) law
+off, σ_0 alone),
 ``calibrated-R`` (R = what the simulated camera does: σ_0 → 1 mm/s, σ_ω 2.5 mrad/s) and
 ``calibrated-R+motion`` (plus process noise from the truth's own quadratic variation of the
 acceleration and the yaw rate: Σ Δa² / (2T), Σ Δω² / T).
@@ -26,6 +28,7 @@ import dataclasses
 import numpy as np
 
 from forktrack.campaign import correct_range_bias, run_seed_sequence
+from forktrack.consistency import chi2_mean_band, nis_mean_band
 from forktrack.estimation import observations as obs
 from forktrack.estimation.locator import run_locator
 from forktrack.estimation.models import ObsKind
@@ -49,6 +52,8 @@ def replay(seed: int, zones: bool):
 def variant_config(name: str, scn, run):
     cfg = locator_config_for(scn)
     calibrated = dict(flow_velocity_sigma_mps=1e-3, flow_yaw_rate_sigma_radps=2.5e-3)
+    if name == "no-screen":  # what tests/test_flow_consistency.py checks
+        return dataclasses.replace(cfg, flow_outlier_sigmas=0.0)
     if name == "no-quality":
         return dataclasses.replace(cfg, flow_angular_sigma_rad=0.0)
     if name == "calibrated-R":
@@ -100,8 +105,12 @@ def flow_update_table(scn, run, cfg) -> np.ndarray:
 def report(name: str, t: np.ndarray, zones: bool) -> None:
     nis = t[:, 0]
     print(
-        f"== {name}: {len(t)} flow updates, NIS mean {nis.mean():.2f} (χ²₃: 3), median {np.median(nis):.2f}"
+        f"== {name}: {len(t)} flow updates, NIS mean {nis.mean():.3f} (χ²₃: 3), median {np.median(nis):.2f}"
     )
+    n_eff, lo, hi = nis_mean_band(nis, 3)
+    naive = chi2_mean_band(3, len(nis))
+    print(f"   95 % band: naive [{naive[0]:.3f}, {naive[1]:.3f}]; with τ̂ "
+          f"{len(nis) / n_eff:.2f} (n_eff {n_eff:.0f}) [{lo:.3f}, {hi:.3f}]")  # fmt: skip
     print("   prior e²/P  v_fwd {:.2f}  v_lat {:.2f}  θ {:.2f}  ω {:.2f}".format(*t[:, 1:5].mean(0)))
     print("   (y − h_true)²/R  u_x {:.2f}  u_y {:.2f}  ω {:.2f}".format(*t[:, 5:8].mean(0)))
     speed, acc, om, q = t[:, 8], t[:, 9], t[:, 10], t[:, 11]
@@ -121,7 +130,7 @@ def report(name: str, t: np.ndarray, zones: bool) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument(
-        "variants", nargs="*", default=["shipped", "no-quality", "calibrated-R", "calibrated-R+motion"]
+        "variants", nargs="*", default=["shipped", "no-screen", "calibrated-R", "calibrated-R+motion"]
     )
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--zones", action="store_true", help="keep scenario-b's floor-quality zones")

@@ -1,18 +1,25 @@
-"""The flow model is consistent with the simulated PX4Flow: on a scenario-b run (three-sensor
+"""The flow model is consistent with the simulated PX4Flow: on scenario-b runs (three-sensor
 configuration, the shipped locator settings) the mean NIS of the flow updates lies inside the
-two-sided 95 % band of the mean of n χ²₃ draws, i.e. [χ²₃ₙ(0.025), χ²₃ₙ(0.975)] / n.
+two-sided 95 % band of the mean of χ²₃ draws — with the effective sample size of the
+autocorrelated NIS series (forktrack.consistency), not the naive n (see the test's docstring).
 
-The floor-quality zones are removed for this run (uniform floor at the scenario's quality): their
-outlier frames are a robustness question (weighting by quality), not the model's lag, and a few
-0.5 m/s outliers dominate any NIS mean."""
+The floor-quality zones are removed for these runs (uniform floor at the scenario's quality):
+their outlier frames are a robustness question (weighting by quality), not the model's lag, and a
+few 0.5 m/s outliers dominate any NIS mean. For the same reason the flow outlier screen is off: on
+a clean floor it only rejects good rows with the largest innovations (4 % of them at the shipped
+2.55 σ), which biases the NIS mean low by construction (seeds 11 and 12: 2.79, 2.78 with it on).
+The noise parameters are calibrated on the same footing on tuning seeds 1–6
+(forktrack.commands.noise_calibration, docs/tuning.md); the seeds here are never used there."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
-import pytest
-from scipy.stats import chi2
 
 from forktrack.campaign import correct_range_bias, run_seed_sequence
+from forktrack.commands.noise_calibration import uniform_floor
+from forktrack.consistency import chi2_mean_band, integrated_autocorrelation_time, nis_mean_band
 from forktrack.estimation import observations as obs
 from forktrack.estimation.locator import run_locator
 from forktrack.estimation.models import ObsKind
@@ -22,13 +29,9 @@ from forktrack.scenario import load_scenario
 from forktrack.simulation import simulate_run
 
 
-def uniform_floor_run():
-    loaded = load_scenario("scenario-b")
-    scn = loaded.scenario
-    flow = scn.sensors.flow.model_copy(update={"zones": []})
-    scn = scn.model_copy(update={"sensors": scn.sensors.model_copy(update={"flow": flow})})
-    loaded = loaded.model_copy(update={"scenario": scn})
-    return scn, simulate_run(loaded, run_seed_sequence(11, loaded.name, 0))
+def uniform_floor_run(seed: int = 11):
+    loaded = uniform_floor(load_scenario("scenario-b"))
+    return loaded.scenario, simulate_run(loaded, run_seed_sequence(seed, loaded.name, 0))
 
 
 def test_flow_rows_at_processing_stamp_match_truth_to_sensor_noise():
@@ -55,27 +58,43 @@ def test_flow_rows_at_processing_stamp_match_truth_to_sensor_noise():
     assert rms[0] < 1.25 * sigma and rms[1] < 1.25 * sigma, (rms, sigma)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="2.36 with the shipped (MAE-tuned) defaults vs band [2.88, 3.12] on seed 11, below it now: "
-    "the measurement side is calibrated (u_x, u_y, ω residuals at truth 0.99/1.04/0.88 of R with "
-    "σ_0 = 1 mm/s; the tuned σ_0 = 15 mm/s over-states R, 0.43) and the rest is the prior — the "
-    "MAE-tuned jerk_sigma 0.203 leaves v_fwd 2.6-3.3x over-confident. A jerk calibrated for NIS = 3 "
-    "on tuning seeds 1-3 (0.4-0.5) gives 2.85 here: single runs spread 2.86-3.23 at one jerk, "
-    "wider than this band, which treats 1500 correlated NIS values as independent "
-    "(benchmarks/flow_nis.py, docs/tuning.md)",
-)
-def test_flow_nis_mean_inside_chi2_band_on_scenario_b():
-    """With the shipped defaults. The old excess (3.74 on this run) was the prior's forward
-    velocity, 10× over-confident with jerk_sigma 0.1, revealed by the flow's ω: with ω in the
-    update the lever-arm coupling leaves the centre's forward velocity as the best-determined
-    direction of S (benchmarks/flow_nis.py splits the NIS by motion phase, floor quality and into
-    the prior's and the measurement's calibration)."""
-    scn, run = uniform_floor_run()
+def flow_nis(seed: int) -> np.ndarray:
+    """The flow NIS series of a uniform-floor scenario-b run (shipped defaults, outlier screen off)."""
+    scn, run = uniform_floor_run(seed)
     ranges = correct_range_bias(run.ranges, run.profile)
-    est = run_locator(run.anchors, ranges, run.imu, run.flow, "uwb+imu+flow", locator_config_for(scn))
+    cfg = dataclasses.replace(locator_config_for(scn), flow_outlier_sigmas=0.0)
+    est = run_locator(run.anchors, ranges, run.imu, run.flow, "uwb+imu+flow", cfg)
     nis = est.nis[est.sensor == int(ObsKind.FLOW)]
-    n = nis.shape[0]
-    assert n > 500 and np.all(np.isfinite(nis))
-    lo, hi = chi2.ppf([0.025, 0.975], 3 * n) / n
-    assert lo <= nis.mean() <= hi, (nis.mean(), lo, hi)
+    assert nis.shape[0] > 1000 and np.all(np.isfinite(nis))
+    return nis
+
+
+def test_flow_nis_mean_inside_chi2_band_on_scenario_b():
+    """The issue's target on its run (seed 11), with the band that is right for this series.
+
+    The naive band [χ²₃ₙ(0.025), χ²₃ₙ(0.975)] / n treats the ~1500 NIS values of a run as
+    independent; they are not (a prior error persists over many updates: τ ≈ 2–4 updates), so it
+    is statistically wrong here — on seed 11 the mean, 2.84, lies below it ([2.88, 3.12]) and on
+    seed 8 (3.18) above it, while the seed-to-seed spread of the run means (σ ≈ 0.13) is twice the
+    naive band's σ. The band used is the χ²₃ band of the effective sample size n / τ̂, τ̂ the
+    batch-means autocorrelation time of the series itself (forktrack.consistency; its coverage is
+    checked on synthetic series of known τ in tests/test_consistency.py)."""
+    nis = flow_nis(11)
+    assert integrated_autocorrelation_time(nis) > 1.5  # why the naive band does not apply
+    n_eff, lo, hi = nis_mean_band(nis, 3)
+    assert lo <= nis.mean() <= hi, (nis.mean(), n_eff, lo, hi)
+
+
+SEEDS = range(8, 14)  # none of them a tuning (1–6), held-out (7) or reporting (2019) seed
+
+
+def test_flow_nis_mean_inside_chi2_band_over_seeds():
+    """Six more runs: each run's mean inside its own band, and the pooled mean inside the band of
+    the summed effective sample sizes."""
+    series = [flow_nis(s) for s in SEEDS]
+    bands = [nis_mean_band(x, 3) for x in series]
+    for seed, x, (n_eff, lo, hi) in zip(SEEDS, series, bands, strict=True):
+        assert lo <= x.mean() <= hi, (seed, x.mean(), n_eff, lo, hi)
+    pooled = np.concatenate(series).mean()
+    lo, hi = chi2_mean_band(3, sum(b[0] for b in bands))
+    assert lo <= pooled <= hi, (pooled, lo, hi)

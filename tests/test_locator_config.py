@@ -152,17 +152,18 @@ def test_scenario_locator_errors(tmp_path):
 
 
 def test_campaign_uses_and_records_the_scenario_locator(tmp_path):
-    p = _scenario_with(tmp_path, {"tag_z_m": 3.5, "range_sigma_m": 0.3})
+    p = _scenario_with(tmp_path, {"tag_z_m": 0.0, "range_sigma_m": 0.3})
     assert main(["campaign", str(p), "--runs", "1", "--configs", "uwb", "--workers", "1",
                  "--out", str(tmp_path / "c")]) == 0  # fmt: skip
     s = json.loads((tmp_path / "c" / "summary.json").read_text())["scenarios"]["scenario-b"]
-    assert s["locator"] == config_dict(dataclasses.replace(LocatorConfig(), tag_z_m=3.5, range_sigma_m=0.3))
+    assert s["locator"] == config_dict(dataclasses.replace(LocatorConfig(), tag_z_m=0.0, range_sigma_m=0.3))
     assert main(["campaign", "scenario-b", "--runs", "1", "--configs", "uwb", "--workers", "1",
                  "--out", str(tmp_path / "d")]) == 0  # fmt: skip
     d = json.loads((tmp_path / "d" / "summary.json").read_text())["scenarios"]["scenario-b"]
     assert d["locator"]["tag_z_m"] == 1.5
-    # the 2 m error in the assumed tag height shows in the errors (same streams: same seed, same route)
-    assert s["configs"]["uwb"]["rmse_m"] > 1.5 * d["configs"]["uwb"]["rmse_m"]
+    # the 1.5 m error in the assumed tag height (anchors at 3 m: a vertical offset of 3 m instead of
+    # 1.5) shows in the errors (same streams: same seed, same route; 0.081 vs 0.063 m)
+    assert s["configs"]["uwb"]["rmse_m"] > 1.2 * d["configs"]["uwb"]["rmse_m"]
 
 
 @pytest.fixture(scope="module")

@@ -348,6 +348,9 @@ def tune_cmd(
     objective: Annotated[
         str, typer.Option("--objective", help="mean (of the MAE cells) or relative (of MAE / defaults' MAE).")
     ] = "mean",
+    calibrate: Annotated[
+        bool, typer.Option("--calibrate", help="Calibrate the noise parameters for consistency first.")
+    ] = False,
 ) -> None:
     """Choose locator noise / robust parameters (optuna TPE) on seeds disjoint from the reporting ones."""
     from .commands.tune import tune, write_tune_outputs
@@ -356,7 +359,7 @@ def tune_cmd(
         scenarios, configs=_configs(configs), trials=trials, seeds=_seed_list(seeds), runs=runs,
         holdout_seed=holdout_seed, holdout_runs=holdout_runs, sampler_seed=sampler_seed,
         params=_configs(params) if params else None, workers=workers, objective=objective,
-        progress=lambda i, n, v: typer.echo(f"trial {i}/{n}: MAE {v:.4f} m", err=True),
+        progress=lambda i, n, v: typer.echo(f"trial {i}/{n}: MAE {v:.4f} m", err=True), calibrate=calibrate,
     )  # fmt: skip
     report = write_tune_outputs(res, out)
     typer.echo(f"tuning MAE {res.tuning_score_m:.4f} m (defaults {res.default_tuning_score_m:.4f} m)")

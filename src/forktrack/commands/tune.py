@@ -22,6 +22,12 @@ Protocol (issue 11, "parameters are never tuned on the seed a reported figure co
 4. **Held-out.** The best θ and the defaults are both scored on ``holdout_runs`` replays of the
    held-out seed (default 2019: the reporting campaign's own replays, which tuning never saw).
 
+With ``calibrate=True`` the noise parameters are not searched: before the search they are
+calibrated for consistency on replay 0 of the same tuning seeds
+(:mod:`forktrack.commands.noise_calibration`: measured at the truth, or matched so that the NIS
+and NEES per degree of freedom are 1), and the search runs over the remaining (robust) fields on
+top of them; the calibrated fields are refused in ``params``.
+
 The output is a ``locator:`` YAML mapping (``LocatorConfig`` field → value, nested ``robust:`` for
 ``RobustConfig``) with the provenance in comments, and a JSON report next to it.
 """
@@ -51,6 +57,7 @@ from ..estimation import LocatorConfig, RobustConfig, parse_config
 from ..io.atomic import atomic_write_text
 from ..scenario import load_scenario
 from ..simulation import simulate_run
+from .noise_calibration import CALIBRATED_FIELDS, CONSISTENCY_SCENARIO, Calibration, calibrate_noise
 
 #: the paper campaign's root seed (README, ``forktrack paper``): reserved for reporting
 PAPER_SEED = 2019
@@ -97,19 +104,27 @@ def _field_names(cls) -> set[str]:
 
 
 def search_space(
-    names: Sequence[str] | None, robust: bool, sensors: frozenset[str] = frozenset({"uwb", "imu", "flow"})
+    names: Sequence[str] | None,
+    robust: bool,
+    sensors: frozenset[str] = frozenset({"uwb", "imu", "flow"}),
+    calibrated: Sequence[str] = (),
 ) -> tuple[Param, ...]:
     """The tuned parameters: ``names``, or by default those of :data:`SEARCH_SPACE` that matter to
     the configurations (robust ones when one has a robust strategy, IMU / flow ones when one uses
-    that sensor). Unknown names raise ``ForktrackError``."""
+    that sensor) and are not ``calibrated``. Unknown or calibrated names raise ``ForktrackError``."""
     table = {p.name: p for p in SEARCH_SPACE}
     if names is None:
-        chosen = [p for p in SEARCH_SPACE if (robust or not p.robust_only) and p.sensor in sensors]
+        wanted = [p for p in SEARCH_SPACE if (robust or not p.robust_only) and p.sensor in sensors]
+        chosen = [p for p in wanted if p.name not in calibrated]
     else:
         unknown = [n for n in names if n not in table]
         if unknown:
             raise ForktrackError(f"unknown parameter(s) {', '.join(unknown)}; known: {', '.join(table)}",
                                  field="--params")  # fmt: skip
+        clash = [n for n in names if n in calibrated]
+        if clash:
+            raise ForktrackError(f"{', '.join(clash)} are calibrated for consistency (--calibrate), "
+                                 "not searched", field="--params")  # fmt: skip
         chosen = [table[n] for n in names]
     for p in chosen:  # the table must follow the locator's dataclasses
         cls, field = (RobustConfig, p.name[7:]) if p.name.startswith("robust.") else (LocatorConfig, p.name)
@@ -221,6 +236,7 @@ class TuneResult:
     default_holdout_table: dict[str, dict[str, float]]
     trials: list[dict]
     provenance: dict
+    calibration: Calibration | None = None  #: the noise calibration (``calibrate=True``)
 
 
 def tune(
@@ -237,6 +253,7 @@ def tune(
     workers: int = 1,
     objective: str = "mean",
     progress: Callable[[int, int, float], None] | None = None,
+    calibrate: bool = False,
 ) -> TuneResult:
     """Run the protocol of the module docstring and return the best parameters with both scores."""
     if trials < 1 or runs < 1 or holdout_runs < 1:
@@ -254,12 +271,19 @@ def tune(
     check_disjoint(seeds, runs, sorted(reserved), names)
     parsed = [parse_config(c) for c in configs]
     used = frozenset().union(*(sensors for sensors, _ in parsed))
-    space = search_space(params, robust=any(strategy is not None for _, strategy in parsed), sensors=used)
+    robust = any(strategy is not None for _, strategy in parsed)
+    space = search_space(
+        params, robust=robust, sensors=used, calibrated=CALIBRATED_FIELDS if calibrate else ()
+    )
+    cal = None
+    start = LocatorConfig()
+    if calibrate:
+        stage2 = CONSISTENCY_SCENARIO if CONSISTENCY_SCENARIO in names else scenarios[0]
+        cal = calibrate_noise(scenarios, seeds, consistency_scenario=stage2)
+        start = dataclasses.replace(start, **cal.values)
     pool = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
     try:
-        base = (
-            score(scenarios, configs, seeds, runs, LocatorConfig(), pool) if objective == "relative" else None
-        )
+        base = score(scenarios, configs, seeds, runs, start, pool) if objective == "relative" else None
 
         def evaluate(cfg: LocatorConfig) -> tuple[float, float]:
             mae, table = score(scenarios, configs, seeds, runs, cfg, pool)
@@ -268,8 +292,8 @@ def tune(
             ratios = [v / base[1][s][c] for s, row in table.items() for c, v in row.items()]
             return float(np.mean(ratios)), mae
 
-        study = _run_study(space, trials, sampler_seed, evaluate, progress)
-        best = study.best_trial.user_attrs["values"]
+        study = _run_study(space, trials, sampler_seed, evaluate, progress, start)
+        best = {**(cal.values if cal else {}), **study.best_trial.user_attrs["values"]}
         cfg = apply_params(LocatorConfig(), best)
         hold, hold_table = score(scenarios, configs, [holdout_seed], holdout_runs, cfg, pool)
         dhold, dhold_table = score(scenarios, configs, [holdout_seed], holdout_runs, LocatorConfig(), pool)
@@ -280,15 +304,16 @@ def tune(
                 **t.user_attrs.get("values", {})} for t in study.trials]  # fmt: skip
     prov = dict(scenarios=names, configs=list(configs), trials=trials, tuning_seeds=list(seeds),
                 runs_per_seed=runs, holdout_seed=holdout_seed, holdout_runs=holdout_runs, objective=objective,
-                sampler="optuna TPE", sampler_seed=sampler_seed, reserved_seeds=sorted(reserved))  # fmt: skip
+                sampler="optuna TPE", sampler_seed=sampler_seed, reserved_seeds=sorted(reserved),
+                calibrated=sorted(cal.values) if cal else [])  # fmt: skip
     tuned_mae, default_mae = study.best_trial.user_attrs["mae_m"], study.trials[0].user_attrs["mae_m"]
     return TuneResult(best, cfg, float(tuned_mae), float(default_mae), hold, dhold, hold_table, dhold_table,
-                      history, prov)  # fmt: skip
+                      history, prov, cal)  # fmt: skip
 
 
-def _run_study(space, trials: int, sampler_seed: int, objective_of_cfg, progress):
-    """A seeded TPE study over ``space``; trial 0 is the current defaults. ``objective_of_cfg(cfg)``
-    gives (value minimised, mean MAE [m])."""
+def _run_study(space, trials: int, sampler_seed: int, objective_of_cfg, progress, start: LocatorConfig):
+    """A seeded TPE study over ``space`` on top of ``start``; trial 0 is the current defaults of the
+    searched fields. ``objective_of_cfg(cfg)`` gives (value minimised, mean MAE [m])."""
     try:
         import optuna
     except ImportError:
@@ -302,7 +327,7 @@ def _run_study(space, trials: int, sampler_seed: int, objective_of_cfg, progress
         values = {p.name: _suggest(trial, p) for p in space}
         trial.set_user_attr("values", values)
         try:
-            cfg = apply_params(LocatorConfig(), values)
+            cfg = apply_params(start, values)
         except ForktrackError:
             return float("inf")
         value, mae = objective_of_cfg(cfg)
@@ -334,6 +359,16 @@ def locator_yaml(result: TuneResult) -> str:
         f"held-out seed {p['holdout_seed']} x {p['holdout_runs']} replays: {result.holdout_score_m:.4f} m "
         f"(defaults {result.default_holdout_score_m:.4f} m)",
     ]
+    cal = result.calibration
+    if cal is not None:
+        c = cal.consistency
+        head += [
+            f"# calibrated for consistency on replay 0 of seeds {cal.seeds} (not searched): "
+            f"{', '.join(sorted(cal.values))}",
+            f"# per degree of freedom at the result: NIS range {c['range_per_dof']:.3f}, flow "
+            f"{c['flow_per_dof']:.3f}, IMU {c['imu_per_dof']:.3f}; NEES accel {c['accel_per_dof']:.3f}, "
+            f"vel {c['vel_per_dof']:.3f}, pos {c['pos_per_dof']:.2f}",
+        ]
     return "\n".join(head) + "\n" + yaml.safe_dump({"locator": body}, sort_keys=True)
 
 
@@ -360,4 +395,5 @@ def report_dict(result: TuneResult) -> dict:
         holdout_mae_m=result.holdout_table,
         default_holdout_mae_m=result.default_holdout_table,
         trials=result.trials,
+        calibration=None if result.calibration is None else dataclasses.asdict(result.calibration),
     )

@@ -87,37 +87,39 @@ _NON_NEGATIVE = (
 )
 
 #: RobustConfig fields of the locator's defaults chosen by ``forktrack tune`` (docs/tuning.md)
-TUNED_ROBUST = dict(gate_probability=0.99533, huber_k=3.37, loo_probability=0.99948, reopen_cycles=7)
+TUNED_ROBUST = dict(gate_probability=0.999984, huber_k=2.28, loo_probability=0.9066, reopen_cycles=16)
 
 
 @dataclass(frozen=True)
 class LocatorConfig:
     """Noise levels and options of the locator (defaults and their reasons in docs/fidelity.md).
 
-    Shipped defaults: *tuned* by ``forktrack tune`` on seeds disjoint from the reporting ones
-    (docs/locator-tuned.yaml, docs/tuning.md; tests/test_tune.py checks they agree) — jerk_sigma,
-    range_sigma_m, imu_accel_sigma_mps2, imu_yaw_sigma_rad, flow_velocity_sigma_mps,
-    flow_min_quality, flow_outlier_sigmas and :data:`TUNED_ROBUST`; *calibrated* on the tuning
-    seeds' truth (benchmarks/calibrate_noise.py) — yaw_accel_density, flow_yaw_rate_sigma_radps;
-    sensor specifications — imu_gyro_sigma_radps (the gyro's white noise), flow_angular_sigma_rad
+    Shipped defaults: ``forktrack tune --calibrate`` on seeds disjoint from the reporting ones
+    (docs/locator-tuned.yaml, docs/tuning.md; tests/test_tune.py checks they agree). *Calibrated
+    for consistency* on the tuning seeds (forktrack.commands.noise_calibration): measured at the
+    truth — flow_velocity_sigma_mps, flow_yaw_rate_sigma_radps, imu_gyro_sigma_radps,
+    imu_yaw_sigma_rad, yaw_accel_density; matched so that NIS / NEES per degree of freedom are 1 —
+    range_sigma_m, imu_accel_sigma_mps2, jerk_sigma. *Tuned for MAE* — flow_min_quality,
+    flow_outlier_sigmas and :data:`TUNED_ROBUST`. Sensor specifications — flow_angular_sigma_rad
     and flow_quality_exponent (the camera's quality law), flow_distance_sigma_m."""
 
-    jerk_sigma: float = 0.203  #: √ of the white-jerk spectral density [m/s^2.5] (tuned; the
-    #: paper's "max jolt" reading 0.1 left the velocity prior 10× over-confident, docs/tuning.md)
+    jerk_sigma: float = 1.03  #: √ of the white-jerk spectral density [m/s^2.5] (acceleration NEES
+    #: matched; the paper's "max jolt" reading 0.1 left the velocity prior 10× over-confident)
     #: white angular-acceleration spectral density [rad²/s³] (the route's yaw-rate quadratic variation)
     yaw_accel_density: float = 0.0025
-    range_sigma_m: float = 0.0319  #: σ of a range [m] (per-row σ may be passed to run_locator)
+    range_sigma_m: float = 0.0696  #: σ of a range [m] (range NIS matched; per-row σ: run_locator)
     tag_z_m: float = 1.5  #: UWB tag height z̄ [m]
-    imu_accel_sigma_mps2: float = 0.38  #: σ of body specific force x/y [m/s²]: white 0.017 + an
-    #: unestimated bias of ~0.1 (Gazebo default) that is correlated in time, hence inflated
-    imu_yaw_sigma_rad: float = 0.0163  #: σ of the IMU yaw output [rad]
-    imu_gyro_sigma_radps: float = 2e-4  #: σ of gyro z [rad/s] (the simulated gyro's white noise)
+    imu_accel_sigma_mps2: float = 0.328  #: σ of body specific force x/y [m/s²]: white 0.017 + an
+    #: unestimated bias of ~0.1 (Gazebo default) correlated in time, hence the level the flow NIS
+    #: and the acceleration NEES match, not the RMS
+    imu_yaw_sigma_rad: float = 0.0181  #: σ of the IMU yaw output [rad] (RMS at the truth)
+    imu_gyro_sigma_radps: float = 2.1e-4  #: σ of gyro z [rad/s] (RMS at the truth: the white noise)
     flow_lever_arm_m: tuple[float, float] = (0.0, 1.0)  #: flow camera position, body frame [m]
     #: σ_0 [m/s]: the quality-independent part of the flow velocity's σ (models/flow_quality.py)
-    flow_velocity_sigma_mps: float = 0.015
+    flow_velocity_sigma_mps: float = 0.00333
     #: σ of integrated_zgyro / Δt [rad/s] (RMS at the true state on the tuning seeds)
-    flow_yaw_rate_sigma_radps: float = 0.0023
-    flow_min_quality: int = 16  #: flow rows with quality below this are skipped (0 = failed)
+    flow_yaw_rate_sigma_radps: float = 0.00232
+    flow_min_quality: int = 63  #: flow rows with quality below this are skipped (0 = failed)
     #: σ_255 [rad] of the integrated flow angle at full quality: Var u = σ_0² + (σ_255 (255/q)^p
     #: h/Δt)² with σ_0 = flow_velocity_sigma_mps (models/flow_quality.py); 0: σ_0 alone
     flow_angular_sigma_rad: float = 1e-3
@@ -126,7 +128,7 @@ class LocatorConfig:
     #: gains (u_c σ_h / h)²
     #: flow outlier screen: reject a row beyond this many σ of its prediction from the last
     #: accepted rows (plus the motion allowance below); 0: no screen (models/flow_quality.py)
-    flow_outlier_sigmas: float = 4.02
+    flow_outlier_sigmas: float = 2.65
     flow_outlier_max_accel_mps2: float = 1.5  #: largest acceleration change [m/s²] it allows
     odom_speed_sigma_mps: float = 0.05  #: σ of the odometry forward speed [m/s] (encoder noise
     #: plus a few % scale error at forklift speeds ≤ 2 m/s)
