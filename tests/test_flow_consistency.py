@@ -7,7 +7,7 @@ The floor-quality zones are removed for these runs (uniform floor at the scenari
 their outlier frames are a robustness question (weighting by quality), not the model's lag, and a
 few 0.5 m/s outliers dominate any NIS mean. For the same reason the flow outlier screen is off: on
 a clean floor it only rejects good rows with the largest innovations (4 % of them at the shipped
-2.55 σ), which biases the NIS mean low by construction (seeds 11 and 12: 2.79, 2.78 with it on).
+2.65 σ), which biases the NIS mean low by construction (seeds 11 and 12: 2.78, 2.76 with it on).
 The noise parameters are calibrated on the same footing on tuning seeds 1–6
 (forktrack.commands.noise_calibration, docs/tuning.md); the seeds here are never used there."""
 
@@ -74,8 +74,8 @@ def test_flow_nis_mean_inside_chi2_band_on_scenario_b():
 
     The naive band [χ²₃ₙ(0.025), χ²₃ₙ(0.975)] / n treats the ~1500 NIS values of a run as
     independent; they are not (a prior error persists over many updates: τ ≈ 2–4 updates), so it
-    is statistically wrong here — on seed 11 the mean, 2.84, lies below it ([2.88, 3.12]) and on
-    seed 8 (3.18) above it, while the seed-to-seed spread of the run means (σ ≈ 0.13) is twice the
+    is statistically wrong here — on seed 11 the mean, 2.83, lies below it ([2.88, 3.12]) and on
+    seed 8 (3.16) above it, while the seed-to-seed spread of the run means (σ ≈ 0.13) is twice the
     naive band's σ. The band used is the χ²₃ band of the effective sample size n / τ̂, τ̂ the
     batch-means autocorrelation time of the series itself (forktrack.consistency; its coverage is
     checked on synthetic series of known τ in tests/test_consistency.py)."""
