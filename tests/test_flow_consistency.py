@@ -6,8 +6,8 @@ autocorrelated NIS series (forktrack.consistency), not the naive n (see the test
 The floor-quality zones are removed for these runs (uniform floor at the scenario's quality):
 their outlier frames are a robustness question (weighting by quality), not the model's lag, and a
 few 0.5 m/s outliers dominate any NIS mean. For the same reason the flow outlier screen is off: on
-a clean floor it only rejects good rows with the largest innovations (4 % of them at the shipped
-2.65 σ), which biases the NIS mean low by construction (seeds 11 and 12: 2.78, 2.76 with it on).
+a clean floor it only rejects good rows with the largest innovations (5 % of them at the shipped
+2.27 σ), which biases the NIS mean low by construction (seeds 11 and 12: 2.77, 2.77 with it on).
 The noise parameters are calibrated on the same footing on tuning seeds 1–6
 (forktrack.commands.noise_calibration, docs/tuning.md); the seeds here are never used there."""
 

@@ -7,7 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from scipy.stats import chi2
+from scipy.stats import chi2, norm
 
 from forktrack.campaign import run_seed_sequence
 from forktrack.errors import ForktrackError
@@ -116,9 +116,15 @@ def test_screen_rejects_the_simulated_outliers_and_little_else(run_b):
     outlier = z > 6
     assert outlier.sum() > 20
     assert counts["flow_outliers"] == np.count_nonzero(~kept)
-    # shipped (tuned) threshold 4 σ of a Var with σ_0 = 15 mm/s: 29 of 41 here, 7 good rows of 1287
     assert np.count_nonzero(outlier & ~kept) >= 0.65 * outlier.sum()
-    assert np.count_nonzero(~outlier & ~kept) <= 0.01 * np.count_nonzero(~outlier)
+    # good rows rejected: at most twice the nominal false-alarm rate of an n-σ test on two Gaussian
+    # components, 1 − (1 − 2 Q(n))² (the excess: the line's prediction error in manoeuvres). With
+    # the calibrated σ_0 (3.3 mm/s) and the tuned n = 2.27 that is 4.6 %, bound 9.2 %: 44 of 1277
+    # here (3.4 %; 35 of 37 outliers caught). The previous 4 σ on a Var over-stated by σ_0 = 15 mm/s
+    # rejected 7 of 1287.
+    n = base.flow_outlier_sigmas
+    nominal = 1 - (1 - 2 * norm.sf(n)) ** 2
+    assert np.count_nonzero(~outlier & ~kept) <= 2 * nominal * np.count_nonzero(~outlier)
 
 
 def test_screen_on_a_synthetic_ramp():

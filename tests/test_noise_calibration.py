@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from forktrack.campaign import run_seed_sequence
+from forktrack.cli import main
 from forktrack.commands.noise_calibration import (
     CALIBRATED_FIELDS,
     MATCHED_FIELDS,
@@ -73,3 +74,12 @@ def test_tune_calibrate_searches_only_the_rest():
     assert res.provenance["calibrated"] == sorted(CALIBRATED_FIELDS)
     with pytest.raises(ForktrackError, match="calibrated"):
         tune(["scenario-b"], params=["jerk_sigma"], **kw)
+
+
+def test_cli_refuses_a_calibrated_field_in_params(tmp_path, capsys):
+    out = tmp_path / "l.yaml"
+    args = ["tune", "scenario-b", "--out", str(out), "--trials", "1", "--calibrate", "--params", "jerk_sigma"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "calibrated" in err and "--params" in err
+    assert not out.exists()

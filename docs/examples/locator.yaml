@@ -16,11 +16,11 @@ imu_yaw_sigma_rad: 0.0181        # σ of the IMU yaw [rad]
 imu_gyro_sigma_radps: 0.00021    # σ of gyro z [rad/s]
 flow_velocity_sigma_mps: 0.00333 # σ_0 of the flow velocity, quality-independent [m/s]
 flow_yaw_rate_sigma_radps: 0.00232 # σ of the flow sensor's yaw rate [rad/s]
-flow_min_quality: 63             # skip flow rows with quality below this (0..255)
+flow_min_quality: 59             # skip flow rows with quality below this (0..255)
 flow_angular_sigma_rad: 0.001    # σ of the flow angle at quality 255 [rad] (0: σ_0 alone)
 flow_quality_exponent: 1.0       # Var u = σ_0² + (σ_255 (255/q)^p h/Δt)²
 flow_distance_sigma_m: 0.002     # σ of the flow sensor's height (sonar) [m]
-flow_outlier_sigmas: 2.65        # flow outlier screen threshold [σ] (0: off)
+flow_outlier_sigmas: 2.27        # flow outlier screen threshold [σ] (0: off)
 flow_outlier_max_accel_mps2: 1.5 # its allowance for true motion [m/s²]
 odom_speed_sigma_mps: 0.05       # σ of the wheel-odometry forward speed [m/s]
 odom_yaw_rate_sigma_radps: 0.02  # σ of the wheel-odometry yaw rate [rad/s]
@@ -57,12 +57,12 @@ imu_yaw_error_rw_density: 1.0e-9 # white drift density of δψ [rad²/s]
 
 # --- robust UWB strategies (configurations <sensors>+gate|loo|huber|cauchy|cls|nlos; docs/nlos.md) ---
 robust:
-  gate_probability: 0.999984     # χ²₁ quantile of the per-range innovation gate
-  loo_probability: 0.9066        # χ²₁ quantile of the leave-one-anchor-out test
+  gate_probability: 0.99989      # χ²₁ quantile of the per-range innovation gate
+  loo_probability: 0.99667       # χ²₁ quantile of the leave-one-anchor-out test
   loo_min_ranges: 4              # leave-one-out only with at least this many ranges
-  huber_k: 2.28                  # Huber threshold [σ]
+  huber_k: 2.38                  # Huber threshold [σ]
   cauchy_c: 2.385                # Cauchy scale [σ]
   hard_reject_probability: 0.5   # reject a range with classifier P(NLOS-hard) ≥ this
   soft_var_scale: 4.0            # variance factor of a certain NLOS-soft range
   hard_var_scale: 100.0          # variance factor of a certain, not rejected NLOS-hard range
-  reopen_cycles: 16              # failing cycles before a lost track is re-opened
+  reopen_cycles: 3               # failing cycles before a lost track is re-opened

@@ -87,7 +87,7 @@ _NON_NEGATIVE = (
 )
 
 #: RobustConfig fields of the locator's defaults chosen by ``forktrack tune`` (docs/tuning.md)
-TUNED_ROBUST = dict(gate_probability=0.999984, huber_k=2.28, loo_probability=0.9066, reopen_cycles=16)
+TUNED_ROBUST = dict(gate_probability=0.99989, huber_k=2.38, loo_probability=0.99667, reopen_cycles=3)
 
 
 @dataclass(frozen=True)
@@ -119,7 +119,7 @@ class LocatorConfig:
     flow_velocity_sigma_mps: float = 0.00333
     #: σ of integrated_zgyro / Δt [rad/s] (RMS at the true state on the tuning seeds)
     flow_yaw_rate_sigma_radps: float = 0.00232
-    flow_min_quality: int = 63  #: flow rows with quality below this are skipped (0 = failed)
+    flow_min_quality: int = 59  #: flow rows with quality below this are skipped (0 = failed)
     #: σ_255 [rad] of the integrated flow angle at full quality: Var u = σ_0² + (σ_255 (255/q)^p
     #: h/Δt)² with σ_0 = flow_velocity_sigma_mps (models/flow_quality.py); 0: σ_0 alone
     flow_angular_sigma_rad: float = 1e-3
@@ -128,7 +128,7 @@ class LocatorConfig:
     #: gains (u_c σ_h / h)²
     #: flow outlier screen: reject a row beyond this many σ of its prediction from the last
     #: accepted rows (plus the motion allowance below); 0: no screen (models/flow_quality.py)
-    flow_outlier_sigmas: float = 2.65
+    flow_outlier_sigmas: float = 2.27
     flow_outlier_max_accel_mps2: float = 1.5  #: largest acceleration change [m/s²] it allows
     odom_speed_sigma_mps: float = 0.05  #: σ of the odometry forward speed [m/s] (encoder noise
     #: plus a few % scale error at forklift speeds ≤ 2 m/s)
