@@ -29,14 +29,14 @@ from forktrack.simulation import simulate_run
 GYRO_BIAS_RADPS = 0.005
 CONFIG = "uwb+imu+flow"
 YAW_DRIFT_REASON = (
-    "b_ω and δψ are overconfident with the calibrated defaults: RMS z 1.89 and 3.92 over seeds "
-    "14–19 (seed 18: −2.9, −7.2), δψ +2.19σ on seed 11. Cause: the position is "
+    "b_ω and δψ are overconfident with the calibrated defaults: RMS z 1.91 and 3.96 over seeds "
+    "14–19 (seed 18: −3.0, −7.2), δψ +2.23σ on seed 11. Cause: the position is "
     "overconfident (NEES 17.7 per degree of freedom on tuning seeds 1–6, docs/tuning.md) because the "
     "range errors are correlated in time (lag-1 autocorrelation 0.3–0.7 per anchor, B seed 1) and "
     "σ_r is white; the "
     "world velocity the flow rows compare θ with inherits it, and δψ = IMU yaw − θ. Evidence on "
-    "tuning seeds 1–6 (RMS z b_ω / δψ): σ_r 0.0696 (range NIS matched) 1.96 / 4.29, σ_r 0.15 "
-    "0.66 / 1.56, σ_r 0.3 0.45 / 0.36 — but σ_r 0.15 raises B's three-sensor MAE on those seeds "
+    "tuning seeds 1–6 (RMS z b_ω / δψ): σ_r 0.0696 (range NIS matched) 1.93 / 4.27, σ_r 0.15 "
+    "0.65 / 1.56, σ_r 0.3 0.45 / 0.36 — but σ_r 0.15 raises B's three-sensor MAE on those seeds "
     "from 0.038 to 0.047 m. "
     "The fix is a model of the correlated range error (e.g. per-anchor offset states), not a noise level"
 )
