@@ -37,7 +37,7 @@ def main() -> None:
     c = cal.consistency
     print(f"at the result, per dof: NIS range {c['range_per_dof']:.3f}, flow {c['flow_per_dof']:.3f}, "
           f"IMU {c['imu_per_dof']:.3f}; NEES accel {c['accel_per_dof']:.3f}, vel {c['vel_per_dof']:.3f}, "
-          f"pos {c['pos_per_dof']:.2f}")  # fmt: skip
+          f"pos {c['pos_per_dof']:.2f}, heading {c['heading_per_dof']:.1f}")  # fmt: skip
     print(f"{time.perf_counter() - t0:.1f} s")
 
 

@@ -29,10 +29,13 @@ statistics they claim, not searched for the lowest MAE (only the robust paramete
      a white σ_a equal to its RMS makes the velocity prior over-confident (flow NIS 12 instead of
      3); the level that is consistent is the one the velocity and acceleration errors see.
 
-The other consistency figures (IMU NIS, velocity and position NEES) are reported, not matched:
-the position NEES stays far above 1 (≈ 17 per degree of freedom) because the bias-corrected range
-errors are correlated in time (lag-1 autocorrelation 0.3–0.7 per anchor on a scenario-b run),
-which a white σ_r cannot express.
+The other consistency figures (IMU NIS, velocity, position and heading NEES) are reported, not
+matched: the position NEES stays far above 1 (≈ 17 per degree of freedom) because the
+bias-corrected range errors are correlated in time (lag-1 autocorrelation 0.3–0.7 per anchor on a
+scenario-b run), which a white σ_r cannot express; the heading NEES (≈ 600) because the IMU yaw's
+error is an alignment offset plus drift, correlated over the whole run, taken as white noise at
+the IMU rate — inflating σ_yaw lowers it but it does not reach 1 (≈ 3.7 with the IMU yaw ignored),
+so it is no fixed point to match (docs/tuning.md).
 """
 
 from __future__ import annotations
@@ -178,6 +181,8 @@ def _consistency_run(seed: int, cfg: LocatorConfig, scenario: str) -> dict[str, 
         ee, pp = e[:, ix], est.P[1:][:, ix][:, :, ix]
         out[f"{key}_nees"] = float(np.einsum("ni,ni->", ee, np.linalg.solve(pp, ee[..., None])[..., 0]))
         out[f"{key}_dof"] = float(2 * len(t))
+    e_yaw = (est.state[1:, 6] - np.interp(t, tr.t_s, np.unwrap(tr.yaw_rad)) + np.pi) % (2 * np.pi) - np.pi
+    out["heading_nees"], out["heading_dof"] = float(np.sum(e_yaw**2 / est.P[1:, 6, 6])), float(len(t))
     return out
 
 
@@ -187,8 +192,9 @@ def consistency_figures(
     """Pooled NIS and NEES per degree of freedom over replay 0 of ``seeds`` (1 = consistent)."""
     runs = [_consistency_run(s, cfg, scenario) for s in seeds]
     tot = {k: sum(r[k] for r in runs) for k in runs[0]}
+    keys = ("range", "imu", "flow", "pos", "vel", "accel", "heading")
     return {f"{k}_per_dof": tot[f"{k}_nis" if f"{k}_nis" in tot else f"{k}_nees"] / tot[f"{k}_dof"]
-            for k in ("range", "imu", "flow", "pos", "vel", "accel") if tot[f"{k}_dof"] > 0}  # fmt: skip
+            for k in keys if tot[f"{k}_dof"] > 0}  # fmt: skip
 
 
 def match_consistency(
