@@ -362,6 +362,11 @@ def tune_cmd(
         progress=lambda i, n, v: typer.echo(f"trial {i}/{n}: MAE {v:.4f} m", err=True), calibrate=calibrate,
     )  # fmt: skip
     report = write_tune_outputs(res, out)
+    if res.calibration is not None:
+        c = res.calibration.consistency
+        typer.echo(f"calibrated {len(res.calibration.values)} noise fields; per dof: NIS range "
+                   f"{c['range_per_dof']:.3f}, flow {c['flow_per_dof']:.3f}; "
+                   f"NEES accel {c['accel_per_dof']:.3f}")  # fmt: skip
     typer.echo(f"tuning MAE {res.tuning_score_m:.4f} m (defaults {res.default_tuning_score_m:.4f} m)")
     typer.echo(f"held-out seed {holdout_seed} x {holdout_runs}: {res.holdout_score_m:.4f} m "
                f"(defaults {res.default_holdout_score_m:.4f} m)")  # fmt: skip
