@@ -348,6 +348,9 @@ def tune_cmd(
     objective: Annotated[
         str, typer.Option("--objective", help="mean (of the MAE cells) or relative (of MAE / defaults' MAE).")
     ] = "mean",
+    calibrate: Annotated[
+        bool, typer.Option("--calibrate", help="Calibrate the noise parameters for consistency first.")
+    ] = False,
 ) -> None:
     """Choose locator noise / robust parameters (optuna TPE) on seeds disjoint from the reporting ones."""
     from .commands.tune import tune, write_tune_outputs
@@ -356,9 +359,14 @@ def tune_cmd(
         scenarios, configs=_configs(configs), trials=trials, seeds=_seed_list(seeds), runs=runs,
         holdout_seed=holdout_seed, holdout_runs=holdout_runs, sampler_seed=sampler_seed,
         params=_configs(params) if params else None, workers=workers, objective=objective,
-        progress=lambda i, n, v: typer.echo(f"trial {i}/{n}: MAE {v:.4f} m", err=True),
+        progress=lambda i, n, v: typer.echo(f"trial {i}/{n}: MAE {v:.4f} m", err=True), calibrate=calibrate,
     )  # fmt: skip
     report = write_tune_outputs(res, out)
+    if res.calibration is not None:
+        c = res.calibration.consistency
+        typer.echo(f"calibrated {len(res.calibration.values)} noise fields; per dof: NIS range "
+                   f"{c['range_per_dof']:.3f}, flow {c['flow_per_dof']:.3f}; "
+                   f"NEES accel {c['accel_per_dof']:.3f}")  # fmt: skip
     typer.echo(f"tuning MAE {res.tuning_score_m:.4f} m (defaults {res.default_tuning_score_m:.4f} m)")
     typer.echo(f"held-out seed {holdout_seed} x {holdout_runs}: {res.holdout_score_m:.4f} m "
                f"(defaults {res.default_holdout_score_m:.4f} m)")  # fmt: skip
