@@ -10,6 +10,7 @@ from forktrack.errors import ForktrackError
 from forktrack.estimation import Estimate, LocatorConfig, ObsKind, iekf_update, predict, run_locator
 from forktrack.estimation.motion import process_noise, transition_matrix
 from forktrack.estimation.smoother import smooth
+from forktrack.scenario import load_scenario
 
 JERK, YAW_Q = 0.3, 0.2
 
@@ -132,3 +133,27 @@ def test_smoother_needs_the_covariances(run_a2):
     inp, cfg, ranges = run_a2
     with pytest.raises(ForktrackError, match="keep_covariance"):
         smooth(run_locator(inp.anchors, ranges, None, None, "uwb", cfg))
+
+
+def test_smoother_uses_the_inflated_prior_of_a_reopened_track():
+    """A robust run whose lost-track monitor re-opens the track (scenario A, seed 2, uwb+nlos):
+    the filter inflated those priors (Estimate.prior_inflation > 1), and a smoother that ignored
+    it pulled the track back onto the lost one (mean error 2.0 m smoothed against 0.45 m
+    filtered); with the filter's priors the smoothed error stays near the filtered one."""
+    import forktrack.campaign as campaign
+    from forktrack.locator_config import locator_config_for
+
+    run = campaign.simulate_replay("scenario-a", 0, 2)
+    ranges = campaign.correct_range_bias(run.ranges, run.profile)
+    cfg = locator_config_for(load_scenario("scenario-a").scenario)
+    est = run_locator(run.anchors, ranges, run.imu, run.flow, "uwb+nlos", cfg, keep_covariance=True)
+    assert np.count_nonzero(est.prior_inflation > 1.0) > 0
+    sm = smooth(est)
+
+    def mean_error(e):
+        tr = run.truth
+        ok = (tr.t_s >= e.t_s[0]) & (tr.t_s <= e.t_s[-1])
+        x, y = np.interp(tr.t_s, e.t_s, e.x_m), np.interp(tr.t_s, e.t_s, e.y_m)
+        return float(np.mean(np.hypot(x - tr.x_m, y - tr.y_m)[ok]))
+
+    assert mean_error(sm) < 1.25 * mean_error(est), (mean_error(sm), mean_error(est))

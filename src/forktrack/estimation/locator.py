@@ -105,6 +105,10 @@ class Estimate:
     #: the optional states the run carried and their indices (IMU-bias block:
     #: forktrack.estimation.augmented.imu_bias_track)
     layout: StateLayout = field(default_factory=StateLayout)
+    #: per output row: the factor α the update's prior position variances were inflated by when
+    #: a lost track was re-opened (RobustConfig.reopen_cycles; 1: none) — the smoother's priors
+    #: must be the filter's (None: all 1)
+    prior_inflation: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
@@ -468,6 +472,7 @@ def _alloc_track(n: int, keep_covariance: bool, n_state: int = N_STATE, range_bi
         np.zeros(n, np.int64),
         np.zeros(n, np.int64),
         np.zeros((n if keep_covariance else 0, n_state, n_state)),
+        np.ones(n),
     )
 
 
@@ -510,6 +515,7 @@ def _make_estimate(track: Track, counts: dict[str, int], sensors, keep_covarianc
         P=track.P_full if keep_covariance else None,
         process_noise=None if fs is None else _process_noise(fs, layout),
         layout=layout,
+        prior_inflation=track.infl,
         **_bias_columns(s, cov, layout),
     )
 

@@ -313,18 +313,20 @@ def gather(idx, k, meas, s, v_nom, sc):
 @njit(cache=True, error_model="numpy")
 def inflate_lost_prior(xp, P, k, consts, cols, settings, sc, w):
     """The prior of a lost track (``RobustConfig.reopen_cycles``): P⁻ ← D P⁻ D with D = diag(√α,
-    √α, 1, …), α = NIS / k of a plain update with the k used ranges (when > 1), into sc.Pi."""
+    √α, 1, …), α = NIS / k of a plain update with the k used ranges (when > 1), into sc.Pi;
+    returns (sc.Pi, α) with α = 1 when nothing was inflated."""
     res = range_irls(xp, P, sc.ys, sc.vs, sc.auxs, k, consts, cols, settings, np.int64(IRLS_NONE), 1.0,
                      -1.0, (sc.xs, sc.Ps, sc.nu2), sc.wts, sc.r_eff, w)  # fmt: skip
     alpha = res[2] / k if res[2] == res[2] else 1.0
     Pi = sc.Pi
     copy_matrix(P, Pi)
-    if alpha > 1.0:  # position σ × √α, correlations kept
-        d = math.sqrt(alpha)
-        for a in range(P.shape[0]):
-            for b in range(P.shape[0]):
-                Pi[a, b] = P[a, b] * (d if a < 2 else 1.0) * (d if b < 2 else 1.0)
-    return Pi
+    if not alpha > 1.0:
+        return Pi, 1.0
+    d = math.sqrt(alpha)  # position σ × √α, correlations kept
+    for a in range(P.shape[0]):
+        for b in range(P.shape[0]):
+            Pi[a, b] = P[a, b] * (d if a < 2 else 1.0) * (d if b < 2 else 1.0)
+    return Pi, alpha
 
 
 @njit(cache=True, error_model="numpy")
@@ -337,9 +339,10 @@ def robust_range_update(
     ``diag`` = (status, weight) table columns, which receive per-range ST_* codes and R/R_eff.
 
     ``force_open``: the prior is taken as lost: P⁻ inflated, no gate, no IRLS. Returns
-    ``(iterations, converged, nis, n_fail)`` with n_fail the ranges (not rejected by the
+    ``(iterations, converged, nis, n_fail, α)`` with n_fail the ranges (not rejected by the
     classifier) failing the χ² gate at the prior — whether or not the strategy applies the gate
-    (the lost-track monitor); iterations 0 with every range rejected."""
+    (the lost-track monitor) — and α the factor the position variances of P⁻ were inflated by
+    (1: none; the smoother needs it); iterations 0 with every range rejected."""
     x_out, P_out, nu = out
     status, weight = diag
     var = meas[1]
@@ -354,12 +357,12 @@ def robust_range_update(
     if k == 0:
         copy_vector(xp, x_out)
         copy_matrix(P, P_out)
-        return 0, False, np.nan, n_gated
+        return 0, False, np.nan, n_gated, 1.0
     # IRLS_NONE as a run-time integer: the literal would type as Literal[int](0) and compile the
     # kernel a second time
     mode = np.int64(IRLS_NONE) if force_open else np.int64(rp.irls_mode)
     gather(idx, k, meas, s, sc.v_nom, sc)
-    Pu = inflate_lost_prior(xp, P, k, consts, cols, settings, sc, w) if force_open else P
+    Pu, alpha = inflate_lost_prior(xp, P, k, consts, cols, settings, sc, w) if force_open else (P, 1.0)
     # 3. + 4. one solve: the least-squares phase, the leave-one-out test at its solution, then IRLS
     # (unless IRLS_NONE); a range rejected by leave-one-out is dropped and the update solved again
     # without the test (at most one range per cycle)
@@ -383,7 +386,7 @@ def robust_range_update(
         j = idx[q]
         weight[s + j] = var[s + j] / sc.r_eff[q]
         nu[j] = sc.nu2[q]
-    return it, conv, nis, n_gated
+    return it, conv, nis, n_gated, alpha
 
 
 @njit(cache=True)

@@ -10,7 +10,11 @@ rows k and k+1 (dt = t_{k+1} − t_k ≥ 0; F = I and Q = 0 for dt = 0, events s
     Pˢ_k = P_k + C_k (Pˢ_{k+1} − P⁻_{k+1}) C_kᵀ
 
 backwards from xˢ_N = x_N. Every configuration works, robust ones included: what the update did
-with each range (rejected, down-weighted, IRLS) is in the posteriors. For a linear-Gaussian
+with each range (rejected, down-weighted, IRLS) is in the posteriors. Where a robust update
+re-opened a lost track it inflated its prior's position variances (P⁻ ← D P⁻ D, D = diag(√α,
+√α, 1, …); ``Estimate.prior_inflation``); the smoother uses that prior too — the inflation acts as
+extra process noise on the step into that row (F P_k, the cross-covariance, is unchanged), so
+the smoothed track is not pulled back onto the lost one. For a linear-Gaussian
 problem the result is the batch least-squares solution over the whole pass (tests/test_smoother.py).
 The estimate must carry its full covariances (``run_locator(..., keep_covariance=True)``) and the
 process noise it was run with (``Estimate.process_noise``).
@@ -19,6 +23,7 @@ process noise it was run with (``Estimate.process_noise``).
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 from numba import njit
@@ -30,8 +35,9 @@ from forktrack.estimation.motion import RANGE_BIAS, predict_inplace, transition_
 
 
 @njit(cache=True, error_model="numpy")
-def rts_kernel(t, x, P, q_lin, q_ang, q_bias, xs, Ps):
-    """Backward RTS pass over posteriors x (n, 8), P (n, 8, 8) at stamps t (n,) into xs, Ps.
+def rts_kernel(t, x, P, q_lin, q_ang, q_bias, infl, xs, Ps):
+    """Backward RTS pass over posteriors x (n, 8), P (n, 8, 8) at stamps t (n,) into xs, Ps;
+    ``infl`` (n,) the filter's lost-track inflation of each row's prior (module docstring).
     Returns the number of steps whose predicted covariance was not positive definite (those
     rows keep their filtered values)."""
     n = t.shape[0]
@@ -53,6 +59,12 @@ def rts_kernel(t, x, P, q_lin, q_ang, q_bias, xs, Ps):
         Pp[:, :] = P[k]
         if dt > 0.0:
             predict_inplace(xp, Pp, dt, q_lin, q_ang, q_bias)
+        alpha = infl[k + 1]
+        if alpha > 1.0:  # the prior the filter used: P⁻ ← D P⁻ D, D = diag(√α, √α, 1, …)
+            sa = math.sqrt(alpha)
+            for i in range(ns):
+                for j in range(ns):
+                    Pp[i, j] *= (sa if i < 2 else 1.0) * (sa if j < 2 else 1.0)
         # F P_k: apply F to the rows of P_k (predict with zero noise on P_k's columns)
         FP[:, :] = P[k]
         transition_rows(FP, dt, q_bias)
@@ -112,7 +124,8 @@ def smooth(est: Estimate) -> Estimate:
     q_lin, q_ang, q_bias = (*est.process_noise, 0.0)[:3]
     q_bias = q_bias if isinstance(q_bias, tuple) else float(q_bias)  # motion.AugmentedNoise or q_b
     t = np.ascontiguousarray(est.t_s, float)
-    n_bad = rts_kernel(t, x, P, float(q_lin), float(q_ang), q_bias, xs, Ps)
+    infl = np.ones(n) if est.prior_inflation is None else np.ascontiguousarray(est.prior_inflation, float)
+    n_bad = rts_kernel(t, x, P, float(q_lin), float(q_ang), q_bias, infl, xs, Ps)
     counts = dict(est.counts, smoother_not_pd=int(n_bad))
     if est.range_bias_m is not None:
         est = dataclasses.replace(

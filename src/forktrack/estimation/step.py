@@ -25,8 +25,9 @@ Records: :class:`FilterSettings` (process noise densities q_lin [m²/s⁵], q_an
 [m²/s] of the range offset, the IEKF stop rule), :class:`FilterState` (x (n,), P (n, n), n = 8, or
 9 with the range offset b, t and bad_streak as 1-element arrays so the step advances them in
 place), :class:`Track` (per output row: state, position covariance (xx, xy, yy, and b's variance
-with the offset), stamp, model code, iterations, converged, NIS, rejected / down-weighted ranges;
-the full posterior P when ``P_full`` has rows — what the smoother needs).
+with the offset), stamp, model code, iterations, converged, NIS, rejected / down-weighted ranges,
+the lost-track inflation α of P⁻'s position variances; the full posterior P when ``P_full`` has
+rows — these two are what the smoother needs).
 """
 
 from __future__ import annotations
@@ -69,7 +70,7 @@ MeasTable = namedtuple("MeasTable", "y var aux p_soft p_hard status weight")
 Events = namedtuple("Events", "code t start count")
 FilterSettings = namedtuple("FilterSettings", "q_lin q_ang q_bias iekf")
 FilterState = namedtuple("FilterState", "x P t bad_streak")
-Track = namedtuple("Track", "state cov t code it conv nis rej down P_full")
+Track = namedtuple("Track", "state cov t code it conv nis rej down P_full infl")
 StepBuffers = namedtuple("StepBuffers", "work scratch xo Po nu rw")
 
 
@@ -116,14 +117,15 @@ def robust_range_event(x, P, t_now, t_ev, s, m, tab, consts, cols, fs, rp, bad_s
     :func:`~forktrack.estimation.robust.robust_range_update` over rows s … s+m−1 of ``tab``
     (statuses and weights into its columns), (x, P) ← the posterior, and the lost-track monitor
     ``bad_streak`` (1,) advanced: +1 when at least half the ranges fail the gate, else 0.
-    Returns ``(iterations, converged, nis, rejected, downweighted)``."""
+    Returns ``(iterations, converged, nis, rejected, downweighted, α)``, α the lost-track
+    inflation of P⁻'s position variances (1: none)."""
     dt = t_ev - t_now[0]
     if dt > 0.0:
         predict_inplace(x, P, dt, fs.q_lin, fs.q_ang, fs.q_bias)
         t_now[0] = t_ev
     status, weight = tab.status, tab.weight
     xo, Po, nu, rw = out
-    it, conv, nis, nbad = robust_range_update(
+    it, conv, nis, nbad, infl = robust_range_update(
         x, P, (tab.y, tab.var, tab.aux), s, m, consts, cols, fs.iekf, (tab.p_soft, tab.p_hard), rp,
         bad_streak[0] >= rp.reopen, (xo, Po, nu), (status, weight), sc, rw,
     )  # fmt: skip
@@ -140,7 +142,7 @@ def robust_range_event(x, P, t_now, t_ev, s, m, tab, consts, cols, fs, rp, bad_s
         bad_streak[0] = 0
     copy_vector(xo, x)
     copy_matrix(Po, P)
-    return it, conv, nis, nrej, ndown
+    return it, conv, nis, nrej, ndown, infl
 
 
 @njit(cache=True, error_model="numpy")
@@ -181,7 +183,7 @@ def run_events(table, consts, ev, tab, fs, st, rp, track, max_m, range_cols):
         track.it,
         track.conv,
     )
-    nis_out, rej_out, down_out, P_full = track.nis, track.rej, track.down, track.P_full
+    nis_out, rej_out, down_out, P_full, infl_out = track.nis, track.rej, track.down, track.P_full, track.infl
     x, P, t_now = st.x, st.P, st.t
     with_bias = cov.shape[1] > 3  # the range offset's variance
     range_consts = consts[RANGE_CODE]
@@ -192,6 +194,7 @@ def run_events(table, consts, ev, tab, fs, st, rp, track, max_m, range_cols):
         c = codes[e]
         nrej = 0
         ndown = 0
+        infl = 1.0
         if c == RANGE_CODE:
             if rp is None:
                 it, conv, nis = range_event(
@@ -199,7 +202,7 @@ def run_events(table, consts, ev, tab, fs, st, rp, track, max_m, range_cols):
                     range_out,
                 )  # fmt: skip
             else:
-                it, conv, nis, nrej, ndown = robust_range_event(
+                it, conv, nis, nrej, ndown, infl = robust_range_event(
                     x, P, t_now, stamps[e], starts[e], counts[e], tab, range_consts, range_cols, fs, rp,
                     bad_streak, range_out, sc,
                 )  # fmt: skip
@@ -222,6 +225,7 @@ def run_events(table, consts, ev, tab, fs, st, rp, track, max_m, range_cols):
         nis_out[r] = nis
         rej_out[r] = nrej
         down_out[r] = ndown
+        infl_out[r] = infl
         if keep_P:
             for i in range(x.shape[0]):
                 for k in range(x.shape[0]):
@@ -238,7 +242,8 @@ def single_event_step(table, consts, code, t_ev, s, m, tab, fs, st, rp, buf, ran
             meas = (tab.y, tab.var, tab.aux)
             it, conv, nis = range_event(st.x, st.P, st.t, t_ev, s, m, meas, consts[code], range_cols, fs, out)
             return it, conv, nis, 0, 0
-        return robust_range_event(st.x, st.P, st.t, t_ev, s, m, tab, consts[code], range_cols, fs, rp,
-                                  st.bad_streak, out, buf.scratch)  # fmt: skip
+        res = robust_range_event(st.x, st.P, st.t, t_ev, s, m, tab, consts[code], range_cols, fs, rp,
+                                 st.bad_streak, out, buf.scratch)  # fmt: skip
+        return res[0], res[1], res[2], res[3], res[4]
     it, conv, nis = event_step(table, model_functions(table), consts, code, t_ev, s, m, tab, fs, st, buf)
     return it, conv, nis, 0, 0
