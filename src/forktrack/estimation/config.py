@@ -176,3 +176,32 @@ class LocatorConfig:
                 raise ForktrackError(f"must be >= 0, got {getattr(self, name)}", field=name)
         if self.max_iter < 1:
             raise ForktrackError(f"must be >= 1, got {self.max_iter}", field="max_iter")
+
+
+def generic_device_config() -> LocatorConfig:
+    """The locator's levels for a log of a device it knows nothing about: ``forktrack locate`` on a
+    log that is not a forktrack simulation, without ``--locator-config`` (docs/locator-config.md).
+
+    The shipped defaults (:class:`LocatorConfig`) are the *simulated* devices' levels, calibrated
+    and tuned on simulated runs (docs/tuning.md): a 7 cm range σ, 3 mm/s flow, a 0.2 mrad/s gyro.
+    A real DWM1001 ranges with decimetres of error, so those levels make its filter overconfident
+    (on the Hanyang recordings the track diverges by kilometres). These are the generic hand-set
+    levels of the paper's reading (range σ 0.1 m, jerk 0.1 m/s^2.5, IMU 0.5 m/s² / 0.01 rad /
+    2 mrad/s, flow 0.02 m/s without the quality law or the outlier screen) and the untuned robust
+    parameters; no parameter here was chosen on a recording."""
+    return LocatorConfig(
+        jerk_sigma=0.1,
+        yaw_accel_density=0.5,
+        range_sigma_m=0.1,
+        imu_accel_sigma_mps2=0.5,
+        imu_yaw_sigma_rad=0.01,
+        imu_gyro_sigma_radps=2e-3,
+        flow_velocity_sigma_mps=0.02,
+        flow_yaw_rate_sigma_radps=0.01,
+        flow_min_quality=1,
+        flow_angular_sigma_rad=0.0,
+        flow_distance_sigma_m=0.0,
+        flow_outlier_sigmas=0.0,
+        robust=RobustConfig(),
+    )
+
