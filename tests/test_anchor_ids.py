@@ -131,7 +131,10 @@ def test_scenario_with_string_ids_simulates(tmp_path):
 def test_live_pipeline_maps_ranging_numbers_to_string_ids():
     """The ROS node's pipeline takes anchors from the MarkerArray (string ids in the marker text)
     and gives the same track as the batch locator on the same ranges."""
-    from forktrack.estimation import LocatorConfig, run_locator
+    import dataclasses
+
+    from forktrack.estimation import run_locator
+    from forktrack.estimation.config import generic_device_config
     from forktrack.io.rosbag_write import BagContent, encode_markers, encode_ranges
     from forktrack.ros.pipeline import Pipeline, Settings
 
@@ -146,7 +149,9 @@ def test_live_pipeline_maps_ranging_numbers_to_string_ids():
     p.add_ranging((ns * 1e-9).tolist(), [bytes(r) for r in raws])
     p.process(float(ranges.t_s[-1]) + 10.0, flush=True)
     mm = RangeStream(**{**ranges.columns(), "range_m": np.round(ranges.range_m * 1000) / 1000})  # int32 mm
-    est = run_locator(anchors, mm, None, None, "uwb", LocatorConfig(tag_z_m=1.5))
+    # a live device without forktrack meta: the generic device levels (docs/locator-config.md)
+    cfg = dataclasses.replace(generic_device_config(), tag_z_m=1.5)
+    est = run_locator(anchors, mm, None, None, "uwb", cfg)
     assert len(got) == len(est)
     np.testing.assert_allclose([g[1] for g in got], est.x_m, atol=1e-9)
     np.testing.assert_allclose([g[2] for g in got], est.y_m, atol=1e-9)

@@ -304,8 +304,10 @@ def test_covariance_ellipse_spans_the_estimates_sigmas(driver, real_log):
     t0, scale = driver.execute_script(f"return [{replay}.t0, {replay}.transform.scale]")
     left, top, right, bottom = map_rect(driver)
     k = math.sqrt(5.991)
-    # ellipses of tens of pixels on both axes (a thin one's height is the marker's and the stroke's)
-    big = np.flatnonzero(np.sqrt(np.minimum(est["cov_xx_m2"], est["cov_yy_m2"])) > 0.3)
+    # ellipses of tens of pixels on both axes (a thin one's height is the marker's and the stroke's);
+    # a log that is not a forktrack simulation is located with the generic device levels, whose
+    # largest σ on this run is 0.22 m
+    big = np.flatnonzero(np.sqrt(np.minimum(est["cov_xx_m2"], est["cov_yy_m2"])) > 0.15)
     for i in (big[0], big[len(big) // 2]):
         frame = math.ceil((est["t_s"][i] - t0) * 25 - 1e-9)
         t = t0 + frame / 25
