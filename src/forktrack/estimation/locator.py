@@ -243,10 +243,13 @@ def filter_settings(cfg: LocatorConfig, layout: StateLayout | None = None) -> Fi
 
 def _with_diagnostics(est: Estimate, n_rows, kept, status, weight, rej, down, strategy) -> Estimate:
     """Per-row status/weight on the input rows, per-update counts, and their totals in counts."""
-    full_status = np.full(n_rows, int(RangeStatus.NOT_USED), dtype=np.int64)
-    full_weight = np.full(n_rows, np.nan)
-    full_status[kept] = status
-    full_weight[kept] = weight
+    if kept.shape[0] == n_rows:  # a clean log: every input row is a table row, in order
+        full_status, full_weight = status, weight
+    else:
+        full_status = np.full(n_rows, int(RangeStatus.NOT_USED), dtype=np.int64)
+        full_weight = np.full(n_rows, np.nan)
+        full_status[kept] = status
+        full_weight[kept] = weight
     c = est.counts
     if strategy is not None:  # the base configurations keep their counts unchanged
         for code in RangeStatus:
@@ -311,6 +314,11 @@ def _tables(uwb, b0, t0, rows: dict[str, Rows], counts, evidence, kept, strategy
     for name in ("imu", "flow"):
         counts.setdefault(f"{name}_before_init", 0)
     codes, idx = merge_batches({c: t for c, t, _, _ in parts})
+    if len(parts) == 1:  # ranges alone: the events are the batches, the table the ranges' arrays
+        _, t, s0, n = parts[0]
+        ev = Events(codes, np.ascontiguousarray(t, float), np.ascontiguousarray(s0, np.int64),
+                    np.ascontiguousarray(n, np.int64))  # fmt: skip
+        return _meas_table([rng], [var], aux, offset, rng, evidence, kept, strategy), ev, rng.shape[0]
     t_ev, start, count = (
         np.zeros(codes.shape[0]),
         np.zeros(codes.shape[0], np.int64),
@@ -325,20 +333,25 @@ def _tables(uwb, b0, t0, rows: dict[str, Rows], counts, evidence, kept, strategy
     for a in auxs:
         aux_all[pos : pos + a.shape[0], : a.shape[1]] = a
         pos += a.shape[0]
+    tab = _meas_table(ys, vs, aux_all, offset, rng, evidence, kept, strategy)
+    return tab, Events(codes, t_ev, start, count), rng.shape[0]
+
+
+def _meas_table(ys, vs, aux_all, offset, rng, evidence, kept, strategy) -> MeasTable:
+    """The measurement table of :func:`_tables` (ranges first, then the other sensors' rows)."""
     p_soft, p_hard = np.zeros(offset), np.zeros(offset)
     if strategy is not None and strategy.classifier and evidence is not None:
         p_soft[: rng.shape[0]] = np.asarray(evidence.p_soft, float)[kept]
         p_hard[: rng.shape[0]] = np.asarray(evidence.p_hard, float)[kept]
-    tab = MeasTable(
-        np.concatenate(ys),
-        np.concatenate(vs),
+    return MeasTable(
+        ys[0] if len(ys) == 1 else np.concatenate(ys),
+        vs[0] if len(vs) == 1 else np.concatenate(vs),
         aux_all,
         p_soft,
         p_hard,
         np.full(offset, int(RangeStatus.USED), np.int64),
         np.ones(offset),
     )
-    return tab, Events(codes, t_ev, start, count), rng.shape[0]
 
 
 #: integer anchor ids spanning fewer values than this are mapped through a dense table (one pass
@@ -429,7 +442,7 @@ def _prepare_ranges(anchors, ranges, range_sigma_m, cfg, counts):
         np.ascontiguousarray(r_kept),
         np.ascontiguousarray(s_kept) ** 2,
         t_kept,
-        np.ascontiguousarray(xyz[arow]),
+        np.take(xyz, arow, axis=0),  # a row gather: much faster than xyz[arow] on 2-D arrays
     ), kept
 
 
