@@ -239,6 +239,16 @@ def _augmented_predict_impl(x, P, dt, q_bias):
 
 
 @njit(cache=True, error_model="numpy")
+def inflate_position(P, alpha, out):
+    """out = D P D with D = diag(√α, √α, 1, …): the position variances × α, the position
+    covariances × √α, correlations kept (a re-opened track's prior; ``out`` may be ``P``)."""
+    d = math.sqrt(alpha)
+    for a in range(P.shape[0]):
+        for b in range(P.shape[0]):
+            out[a, b] = P[a, b] * (d if a < 2 else 1.0) * (d if b < 2 else 1.0)
+
+
+@njit(cache=True, error_model="numpy")
 def imu_bias_predict(x, P, dt, b, q_accel, q_gyro, q_yaw):
     """IMU-bias block at ``b``: δψ += dt·b_ω on x and on P's rows and columns, then its Q."""
     w = b + IMU_BIAS_W

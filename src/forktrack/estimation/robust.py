@@ -46,7 +46,6 @@ innovation variances, the deletion statistic, the IRLS IEKF) are in
 
 from __future__ import annotations
 
-import math
 from collections import namedtuple
 from dataclasses import dataclass
 from enum import IntEnum
@@ -57,6 +56,7 @@ from numba import njit
 from forktrack.errors import ForktrackError
 from forktrack.estimation.linalg import copy_matrix, copy_vector
 from forktrack.estimation.models.builtin import ObsKind
+from forktrack.estimation.motion import inflate_position
 from forktrack.estimation.range_robust import (
     IRLS_CAUCHY,
     IRLS_HUBER,
@@ -319,13 +319,10 @@ def inflate_lost_prior(xp, P, k, consts, cols, settings, sc, w):
                      -1.0, (sc.xs, sc.Ps, sc.nu2), sc.wts, sc.r_eff, w)  # fmt: skip
     alpha = res[2] / k if res[2] == res[2] else 1.0
     Pi = sc.Pi
-    copy_matrix(P, Pi)
     if not alpha > 1.0:
+        copy_matrix(P, Pi)
         return Pi, 1.0
-    d = math.sqrt(alpha)  # position σ × √α, correlations kept
-    for a in range(P.shape[0]):
-        for b in range(P.shape[0]):
-            Pi[a, b] = P[a, b] * (d if a < 2 else 1.0) * (d if b < 2 else 1.0)
+    inflate_position(P, alpha, Pi)
     return Pi, alpha
 
 

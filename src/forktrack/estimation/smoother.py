@@ -23,7 +23,6 @@ process noise it was run with (``Estimate.process_noise``).
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 from numba import njit
@@ -31,7 +30,13 @@ from numba import njit
 from forktrack.errors import ForktrackError
 from forktrack.estimation.linalg import chol_solve, cholesky
 from forktrack.estimation.locator import Estimate
-from forktrack.estimation.motion import RANGE_BIAS, predict_inplace, transition_rows, wrap_angle
+from forktrack.estimation.motion import (
+    RANGE_BIAS,
+    inflate_position,
+    predict_inplace,
+    transition_rows,
+    wrap_angle,
+)
 
 
 @njit(cache=True, error_model="numpy")
@@ -59,12 +64,8 @@ def rts_kernel(t, x, P, q_lin, q_ang, q_bias, infl, xs, Ps):
         Pp[:, :] = P[k]
         if dt > 0.0:
             predict_inplace(xp, Pp, dt, q_lin, q_ang, q_bias)
-        alpha = infl[k + 1]
-        if alpha > 1.0:  # the prior the filter used: P⁻ ← D P⁻ D, D = diag(√α, √α, 1, …)
-            sa = math.sqrt(alpha)
-            for i in range(ns):
-                for j in range(ns):
-                    Pp[i, j] *= (sa if i < 2 else 1.0) * (sa if j < 2 else 1.0)
+        if infl[k + 1] > 1.0:  # the prior the filter used: P⁻ ← D P⁻ D
+            inflate_position(Pp, infl[k + 1], Pp)
         # F P_k: apply F to the rows of P_k (predict with zero noise on P_k's columns)
         FP[:, :] = P[k]
         transition_rows(FP, dt, q_bias)
