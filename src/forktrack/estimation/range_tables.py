@@ -86,8 +86,8 @@ def meas_table(ys, vs, aux_all, offset, rng, evidence, kept, strategy) -> MeasTa
     )
 
 
-#: integer anchor ids spanning fewer values than this are mapped through a dense table (one pass
-#: over the log's rows) instead of a sort of the rows
+#: integer anchor ids (or one- and two-character ids' code points) spanning fewer values than this
+#: are mapped through a dense table (one pass over the log's rows) instead of a sort of the rows
 DENSE_ID_SPAN = 4096
 
 
@@ -96,30 +96,35 @@ def anchor_rows(anchors: Anchors, ranges: RangeStream, cfg: LocatorConfig, count
     The range ids are canonicalised once per distinct value (a log has millions of rows but a
     handful of ids), then mapped back."""
     raw = np.asarray(ranges.anchor_id)
-    if raw.dtype.kind == "U" and 0 < raw.dtype.itemsize <= 8 and raw.size:
+    keys = None
+    if raw.dtype.kind == "U" and 0 < raw.dtype.itemsize <= 8:
         # ids of one or two characters (the simulator's "1" … "99"): their code points as one
-        # integer per row, so the integer path below maps them without comparing strings
+        # integer per row, mapped as integer ids are, without comparing strings
         keys = raw.view(np.uint32 if raw.dtype.itemsize == 4 else np.uint64)
-        lo, hi = int(keys.min()), int(keys.max())
-        if hi - lo < DENSE_ID_SPAN:
-            present = np.zeros(hi - lo + 1, bool)
-            present[keys - lo] = True
-            codes = np.flatnonzero(present)
-            lut = np.zeros(hi - lo + 1, np.intp)
-            lut[codes] = np.arange(codes.shape[0])
-            distinct = (codes + lo).astype(keys.dtype).view(raw.dtype)
-            inverse = lut[keys - lo]
-            rows = _anchor_rows_of(anchors, as_id_array(distinct), cfg, counts, inverse)
-            return rows[inverse]
-    if raw.dtype.kind in "iu" and raw.size:
-        lo, hi = int(raw.min()), int(raw.max())
-        if hi - lo < DENSE_ID_SPAN:  # small integer ids: every value of lo … hi is a "distinct" id
-            distinct, inverse = np.arange(lo, hi + 1), (raw - lo).astype(np.intp, copy=False)
-        else:
-            distinct, inverse = np.unique(raw, return_inverse=True)
-        rows = _anchor_rows_of(anchors, as_id_array(distinct), cfg, counts, inverse)
-        return rows[inverse]
-    return _anchor_rows_of(anchors, as_id_array(raw), cfg, counts, None)
+    elif raw.dtype.kind in "iu":
+        keys = raw
+    if keys is None or not raw.size:
+        return _anchor_rows_of(anchors, as_id_array(raw), cfg, counts, None)
+    codes, inverse = _distinct_keys(keys)
+    distinct = codes.view(raw.dtype) if raw.dtype.kind == "U" else codes
+    rows = _anchor_rows_of(anchors, as_id_array(distinct), cfg, counts, inverse)
+    return rows[inverse]
+
+
+def _distinct_keys(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct values of integer ``keys`` (sorted, in their dtype) and each row's index into
+    them: through a dense table when they span fewer than :data:`DENSE_ID_SPAN` values (one pass
+    over the rows), else by ``np.unique``."""
+    lo, hi = int(keys.min()), int(keys.max())
+    if hi - lo >= DENSE_ID_SPAN:
+        return np.unique(keys, return_inverse=True)
+    offset = (keys - lo).astype(np.intp, copy=False)
+    present = np.zeros(hi - lo + 1, bool)
+    present[offset] = True
+    codes = np.flatnonzero(present)
+    lut = np.zeros(hi - lo + 1, np.intp)
+    lut[codes] = np.arange(codes.shape[0])
+    return (codes + lo).astype(keys.dtype), lut[offset]
 
 
 def _anchor_rows_of(anchors: Anchors, rid: np.ndarray, cfg: LocatorConfig, counts, inverse) -> np.ndarray:
