@@ -8,6 +8,16 @@ from pathlib import Path
 import pytest
 import yaml
 
+
+def shared_data(name: str) -> Path | None:
+    """``shared/data/<name>`` beside the repository or any directory above it (worktrees nest);
+    None where it is not present (the tests that need it skip)."""
+    for parent in Path(__file__).resolve().parents:
+        if (parent / "shared" / "data" / name).is_dir():
+            return parent / "shared" / "data" / name
+    return None
+
+
 BASE_SCENARIO = {
     "name": "box-room",
     "description": "a 10 m x 8 m room with one partition",

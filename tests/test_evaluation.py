@@ -5,26 +5,17 @@ from __future__ import annotations
 
 import bisect
 import math
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from conftest import shared_data
 from forktrack.errors import DataError
 from forktrack.evaluation import TRUTH_STAMPS, UWB_UPDATES, EvaluationResult, Track, score
 from forktrack.metrics import position_errors
 
-
-def _shared_data(name: str) -> Path:
-    """``shared/data/<name>`` beside the repository or any directory above it (worktrees nest)."""
-    for parent in Path(__file__).resolve().parents:
-        if (parent / "shared" / "data" / name).is_dir():
-            return parent / "shared" / "data" / name
-    return Path("shared") / "data" / name
-
-
-HANYANG = _shared_data("hanyang-outdoor-dynamic")
+HANYANG = shared_data("hanyang-outdoor-dynamic")
 
 
 def _truth(t, x, y, yaw=None):
@@ -135,7 +126,7 @@ def _independent_rmse(est_t, est_x, est_y, tru_t, tru_x, tru_y, span):
     return math.sqrt(sum(sq) / len(sq)), len(sq)
 
 
-@pytest.mark.skipif(not HANYANG.is_dir(), reason="shared data not present")
+@pytest.mark.skipif(HANYANG is None, reason="shared data not present")
 @pytest.mark.parametrize("who", ["ls", "eskf"])
 def test_authors_estimates_on_a_real_recording(who):
     from forktrack.commands.score import score_files

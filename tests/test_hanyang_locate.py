@@ -13,19 +13,10 @@ from pathlib import Path
 
 import pytest
 
+from conftest import shared_data
 from forktrack.cli import main
 
-HERE = Path(__file__).resolve().parent
-
-
-def _shared_data() -> Path | None:
-    for p in HERE.parents:
-        if (p / "shared" / "data" / "hanyang-outdoor-dynamic").is_dir():
-            return p / "shared" / "data" / "hanyang-outdoor-dynamic"
-    return None
-
-
-HANYANG = _shared_data()
+HANYANG = shared_data("hanyang-outdoor-dynamic")
 #: the README's filtered RMSE [m] per recording (locate defaults, --tag-z 1.1)
 README_RMSE = {
     "los_traja_case_1": 0.996,

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import shared_data
 from forktrack.cli import main
 from forktrack.errors import DataError
 from forktrack.io.log_readers import read_anchors_csv, read_odom_csv, read_ranges_csv, read_truth_csv
@@ -17,14 +18,7 @@ HERE = Path(__file__).resolve().parent
 EXCERPT = HERE / "data" / "hanyang-los-traja-case-1-excerpt"
 
 
-def _shared_data() -> Path | None:
-    for p in HERE.parents:
-        if (p / "shared" / "data" / "hanyang-outdoor-dynamic").is_dir():
-            return p / "shared" / "data" / "hanyang-outdoor-dynamic"
-    return None
-
-
-HANYANG = _shared_data()
+HANYANG = shared_data("hanyang-outdoor-dynamic")
 RECORDINGS = ["los_traja_case_1", "los_traja_case_2", "nlos_traja_case_1", "nlos_traja_case_2"]
 
 
