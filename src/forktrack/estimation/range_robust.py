@@ -32,14 +32,12 @@ from forktrack.estimation.range_update import (
     cholesky_c,
     information,
     line_search,
-    load_prior,
     newton_direction,
+    prior_rows,
     range_cost,
-    range_geometry,
     range_posterior,
     range_rows,
     range_state,
-    row_offsets,
 )
 
 IRLS_NONE, IRLS_HUBER, IRLS_CAUCHY = 0, 1, 2
@@ -139,11 +137,8 @@ def range_irls(xp, P, y, var, aux, m, consts, cols, settings, mode, kc, loo_thr,
     x_out, P_out, nu_out = out
     n = xp.shape[0]
     k = len(cols)
-    tag_z, lx, ly, rb = range_geometry(consts, n)
     max_iter, tol = settings.max_iter, settings.tol
-    oh, oH, _, _ = row_offsets(n, m)
-    load_prior(P, n, cols, w)
-    range_rows(xp, aux, 0, m, tag_z, lx, ly, rb, cols, w, oh, oH)
+    oh, oH = prior_rows(xp, P, aux, 0, m, consts, cols, w)
     gam = 0.0
     for j in range(m):
         r_eff[j] = var[j]
@@ -175,7 +170,7 @@ def range_irls(xp, P, y, var, aux, m, consts, cols, settings, mode, kc, loo_thr,
             rob = gam
             done = True
             if mode != IRLS_NONE or loo_thr > 0.0:  # IRLS and LOO need h at the LS solution
-                range_rows(x_out, aux, 0, m, tag_z, lx, ly, rb, cols, w, oh, oH)
+                range_rows(x_out, aux, 0, m, consts, cols, w, oh, oH)
         if not done:
             accepted, gam_n = line_search(xp, y, r_eff, aux, 0, m, consts, cols, gam, tol, x_out, w)
             if accepted:

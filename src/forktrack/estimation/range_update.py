@@ -3,11 +3,9 @@
 The same update as the generic :func:`~forktrack.estimation.iekf.iekf_kernel` with the range
 model of :mod:`forktrack.estimation.models.range` — the same MAP cost Γ, Gauss-Newton steps in
 information coordinates z (x = x⁻ + P_xo z), line search, predicted-decrease stop rule, NIS at the
-prior and posterior ``P = P⁻ − P_xo N P_xoᵀ`` — written for the range model's four columns
-o = (x, y, θ, b) with the model's rows computed in place. A column the model does not use (θ
-without a lever arm, b without the range-offset state) is carried as an inert unit column: its H
-entries and P_xo column are zero and P_oo has 1 on its diagonal, so it adds exact zeros and its z
-stays 0 — the result is that of the reduced system.
+prior and posterior ``P = P⁻ − P_xo N P_xoᵀ`` — written for the state columns o the ranges
+observe, a tuple of 2 to 4 (x, y; θ when the tag has a lever arm; b when the state has the range
+offset: :func:`range_columns`), with the model's rows computed in place.
 
 The Gauss-Newton target ``z* = (I + J P_oo)⁻¹ (u + J P_oo z)`` (J = Hᵀ R⁻¹ H, u = Hᵀ R⁻¹ (y − h))
 is solved through the symmetric positive-definite ``C = P_oo + P_oo J P_oo = P_oo (I + J P_oo)``:
@@ -21,10 +19,11 @@ generic kernel's LU of I + J P_oo gives the same numbers to rounding
 (``tests/test_range_update.py`` compares both on random problems).
 
 Why a specialisation: this update runs once per UWB batch or single range — the locator's most
-frequent event. With the model's four columns fixed at compile time every loop here has a
-constant trip count that LLVM unrolls into registers; the generic kernel's loops over a run-time
-column count, its model call through a function pointer and its work records cost about six times
-the arithmetic (benchmarks/README.md). The generic kernel stays the reference and serves every
+frequent event. With the columns' count a compile-time constant (the tuple's length) every
+small loop here has a constant trip count that LLVM unrolls into registers; the generic
+kernel's loops over a run-time column count, its model call through a function pointer and its
+work records cost about four times the arithmetic (benchmarks/README.md: 1.78 µs against 0.40 µs
+per 4-range update). The generic kernel stays the reference and serves every
 other model.
 
 Frames and units: world-frame metres, θ [rad]; ``aux`` rows (b_x, b_y, b_z) [m] are the anchors,
@@ -41,9 +40,7 @@ from numba import njit
 from forktrack.estimation.iekf import MAX_HALVINGS
 from forktrack.estimation.motion import wrap_angle
 
-#: the range model's columns: x, y, θ and the range offset b
-NCOL = 4
-THETA = 6
+THETA = 6  #: the heading's state index (the lever arm's column)
 
 # offsets of the scratch vector (make_range_scratch): P_oo, C's Cholesky factor, J, P_oo J, N
 # (4×4 each, row-major), then u, z, z*, the trial z, g = P_oo(u − z), d (4 each); P_xo (n×4)
@@ -61,9 +58,10 @@ def make_range_scratch(max_m, n):
 
 
 @njit(cache=True, error_model="numpy")
-def range_rows(x, aux, s, m, tag_z, lx, ly, rb, cols, w, oh, oH):
+def range_rows(x, aux, s, m, consts, cols, w, oh, oH):
     """h_j and the compact H row on ``cols`` (of x, y, θ, b) of ranges s … s+m−1 at state x into
-    w[oh + j] and w[oH + 4j + a] (models/range.py's equations)."""
+    w[oh + j] and w[oH + 4j + a] (models/range.py's equations; ``consts`` its constants)."""
+    tag_z, lx, ly, rb = range_geometry(consts, x.shape[0])
     c = math.cos(x[THETA])
     sn = math.sin(x[THETA])
     px = x[0] + lx * c - ly * sn
@@ -245,6 +243,16 @@ def load_prior(P, n, cols, w):
 
 
 @njit(cache=True, error_model="numpy")
+def prior_rows(xp, P, aux, s, m, consts, cols, w):
+    """P_oo, P_xo (:func:`load_prior`) and the rows h, H of ranges s … s+m−1 at the prior x⁻
+    into the scratch; returns their offsets (oh, oH)."""
+    oh, oH, _, _ = row_offsets(xp.shape[0], m)
+    load_prior(P, xp.shape[0], cols, w)
+    range_rows(xp, aux, s, m, consts, cols, w, oh, oH)
+    return oh, oH
+
+
+@njit(cache=True, error_model="numpy")
 def row_offsets(n, m):
     """Offsets in the scratch of h, H at the iterate and at the trial point for m ranges and a
     state of length n (after H: 1/r and R⁻¹(y − h), :func:`information`'s)."""
@@ -262,7 +270,6 @@ def line_search(xp, y, r_var, aux, s, m, consts, cols, gam, tol, x_out, w):
     accepted if ≤. At most :data:`~forktrack.estimation.iekf.MAX_HALVINGS` halvings."""
     n = xp.shape[0]
     k = len(cols)
-    tag_z, lx, ly, rb = range_geometry(consts, n)
     _, _, ohn, oHn = row_offsets(n, m)
     mu = 1.0
     gam_n = gam
@@ -272,7 +279,7 @@ def line_search(xp, y, r_var, aux, s, m, consts, cols, gam, tol, x_out, w):
         for a in range(k):
             w[O_ZN + a] = (1.0 - mu) * w[O_Z + a] + mu * w[O_ZS + a]
         range_state(xp, w, O_ZN, n, k, x_out)
-        range_rows(x_out, aux, s, m, tag_z, lx, ly, rb, cols, w, ohn, oHn)
+        range_rows(x_out, aux, s, m, consts, cols, w, ohn, oHn)
         gam_n = range_cost(y, r_var, s, m, w, ohn, O_ZN, x_out, xp, cols)
         if gam_n < gam or gam_n - gam <= tol * gam:
             return gam_n <= gam, gam_n
@@ -302,10 +309,7 @@ def range_iekf(xp, P, y, var, aux, s, m, consts, cols, max_iter, tol, x_out, P_o
     ``(iterations, converged, nis)`` and writes x_out, P_out, ν into nu_out[:m]."""
     n = xp.shape[0]
     k = len(cols)
-    tag_z, lx, ly, rb = range_geometry(consts, n)
-    oh, oH, _, _ = row_offsets(n, m)
-    load_prior(P, n, cols, w)
-    range_rows(xp, aux, s, m, tag_z, lx, ly, rb, cols, w, oh, oH)
+    oh, oH = prior_rows(xp, P, aux, s, m, consts, cols, w)
     gam = 0.0
     for j in range(m):
         e = y[s + j] - w[oh + j]

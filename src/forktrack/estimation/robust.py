@@ -64,7 +64,7 @@ from forktrack.estimation.range_robust import (
     range_irls,
     row_variance,
 )
-from forktrack.estimation.range_update import load_prior, range_geometry, range_rows, row_offsets
+from forktrack.estimation.range_update import prior_rows
 
 #: a range whose effective weight is below this counts as down-weighted (IRLS, inflation).
 DOWNWEIGHT_LEVEL = 0.5
@@ -279,11 +279,7 @@ def gate_and_classify(
                 f = 1.0 + ps * (rp.soft_scale - 1.0) + ph * (rp.hard_scale - 1.0)
                 v_nom[j] = var[s + j] * f
                 weight[s + j] = 1.0 / f
-    n = xp.shape[0]
-    tag_z, lx, ly, rb = range_geometry(consts, n)
-    oh, oH, _, _ = row_offsets(n, m)
-    load_prior(P, n, cols, w)
-    range_rows(xp, aux, s, m, tag_z, lx, ly, rb, cols, w, oh, oH)
+    oh, oH = prior_rows(xp, P, aux, s, m, consts, cols, w)
     n_gated = 0
     for j in range(m):
         if status[s + j] != ST_USED:
