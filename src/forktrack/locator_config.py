@@ -31,6 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
 from forktrack.errors import ConfigError, ForktrackError
 from forktrack.estimation import LocatorConfig
+from forktrack.estimation.config import generic_device_config
 from forktrack.yaml_input import format_loc, read_yaml
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
@@ -121,6 +122,16 @@ def _replace(base: Any, changes: dict[str, Any], prefix: str) -> Any:
 def apply_section(base: LocatorConfig, section: BaseModel | None) -> LocatorConfig:
     """``base`` with the keys ``section`` set laid over it (None: ``base`` unchanged)."""
     return base if section is None else _replace(base, explicit_values(section), "")
+
+
+def defaults_for_log(meta: dict) -> LocatorConfig:
+    """The lowest level of a ``locate`` / ``ros-node`` configuration (docs/locator-config.md): the
+    simulated devices' shipped defaults for a forktrack simulation (``meta`` of format
+    forktrack-run), the generic device levels
+    (:func:`~forktrack.estimation.config.generic_device_config`) for any other log."""
+    from forktrack.io.run_dir import RUN_FORMAT
+
+    return LocatorConfig() if meta.get("format") == RUN_FORMAT else generic_device_config()
 
 
 def with_geometry(base: LocatorConfig, geometry: dict[str, Any]) -> LocatorConfig:

@@ -38,11 +38,10 @@ from ..channel import get_profile
 from ..errors import DataError, ForktrackError
 from ..estimation import SENSOR_CONFIGS, Estimate, LocatorConfig, ObsKind, parse_config, run_locator
 from ..estimation.augmented import IMU_BIAS_NAMES, imu_bias_track
-from ..estimation.config import generic_device_config
 from ..evaluation import TRUTH_STAMPS, EvaluationResult, Scored, Track, score
 from ..io.atomic import atomic_write_text
 from ..io.run_dir import RUN_FORMAT, RunInputs, read_run_dir, read_streams
-from ..locator_config import apply_section, config_dict, with_geometry
+from ..locator_config import apply_section, config_dict, defaults_for_log, with_geometry
 
 #: the ``kind`` key of locate.json (what ``forktrack compare`` recognises)
 LOCATE_KIND = "forktrack-locate"
@@ -99,12 +98,9 @@ def _meta_geometry(meta: dict) -> dict:
 def effective_locator_config(inputs: RunInputs, geometry: Geometry, section=None) -> LocatorConfig:
     """Defaults < the run's meta.json geometry < ``section`` (a ``--locator-config`` file's keys)
     < the command-line geometry (``--tag-z``, ``--flow-lever-arm``); see docs/locator-config.md.
-    The defaults are the simulated devices' (:class:`LocatorConfig`) for a forktrack simulation
-    (meta.json of format forktrack-run) and the generic device levels
-    (:func:`~forktrack.estimation.config.generic_device_config`) for any other log."""
-    simulated = inputs.meta.get("format") == RUN_FORMAT
-    base = LocatorConfig() if simulated else generic_device_config()
-    cfg = with_geometry(base, _meta_geometry(inputs.meta))
+    The defaults: :func:`~forktrack.locator_config.defaults_for_log` (a forktrack simulation's
+    or a real device's)."""
+    cfg = with_geometry(defaults_for_log(inputs.meta), _meta_geometry(inputs.meta))
     cfg = apply_section(cfg, section)
     cli = {"tag_z_m": geometry.tag_z_m, "flow_lever_arm_m": geometry.flow_lever_arm_m}
     cfg = with_geometry(cfg, {k: v for k, v in cli.items() if v is not None})

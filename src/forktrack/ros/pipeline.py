@@ -33,11 +33,10 @@ import numpy as np
 
 from forktrack.anchor_ids import as_id_array, canonical_id, ros_anchor_numbers
 from forktrack.errors import DataError, ForktrackError
-from forktrack.estimation.config import LocatorConfig, generic_device_config, parse_config
+from forktrack.estimation.config import LocatorConfig, parse_config
 from forktrack.estimation.online import OnlineLocator, Step
 from forktrack.io import ros_msgs as rm
 from forktrack.io.rosbag_read import decode
-from forktrack.io.run_dir import RUN_FORMAT
 from forktrack.streams import Anchors
 
 log = logging.getLogger("forktrack.ros")
@@ -253,7 +252,7 @@ class Pipeline:
     # --- processing -----------------------------------------------------------------------------------
     def make_locator(self) -> OnlineLocator:
         """The online locator for the anchors, meta and options known now (docs/locator-config.md)."""
-        from forktrack.locator_config import apply_section, with_geometry
+        from forktrack.locator_config import apply_section, defaults_for_log, with_geometry
 
         s, meta = self.s, self.meta
         section = self.locator_section
@@ -263,11 +262,9 @@ class Pipeline:
                              LocatorConfig().tag_z_m)  # fmt: skip
         meta_geometry = {"tag_z_m": meta.get("tag_z_m"), "flow_lever_arm_m": meta.get("flow_lever_arm_m")}
         cli = {"tag_z_m": s.tag_z_m, "flow_lever_arm_m": s.flow_lever_arm_m}
-        # precedence: defaults < /forktrack/meta < --locator-config < --tag-z / --flow-lever-arm;
-        # the defaults: the simulated devices' for a forktrack bag, the generic device levels else
-        simulated = meta.get("format") == RUN_FORMAT
-        base = LocatorConfig() if simulated else generic_device_config()
-        cfg = with_geometry(dataclasses.replace(base, unknown_anchor="skip"),
+        # precedence: defaults (locator_config.defaults_for_log) < /forktrack/meta < --locator-config
+        # < --tag-z / --flow-lever-arm
+        cfg = with_geometry(dataclasses.replace(defaults_for_log(meta), unknown_anchor="skip"),
                             {k: float(v) if k == "tag_z_m" else tuple(float(a) for a in v)
                              for k, v in meta_geometry.items() if v is not None})  # fmt: skip
         cfg = apply_section(cfg, section)
