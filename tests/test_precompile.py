@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from forktrack.estimation import run_locator
 from forktrack.precompile import synthetic_streams
@@ -46,6 +48,41 @@ def test_warm_up_compiles_what_a_replay_uses():
     res = json.loads(out.stdout.strip().splitlines()[-1])
     assert res["warmed"] >= 3  # the event loop, its step and the IEKF at least
     assert res["new"] == {}, res["new"]
+
+
+#: the split warm-up (a helper's generic step, the caller's range kernels) must reach the very
+#: specialisations the event loop calls, or the loop compiles them again after the join
+SPLIT_PROBE = """
+import json
+from forktrack.campaign import _load
+from forktrack.commands.campaign import PAPER_CONFIGS
+from forktrack.estimation import step
+from forktrack.locator_config import locator_config_for
+from forktrack.precompile import compile_generic_step, compile_locator, compile_range_steps
+
+KERNELS = ("event_step", "range_event", "robust_range_event")
+configs = PAPER_CONFIGS + ("uwb+imu+nlos",)
+cfg = locator_config_for(_load("scenario-b").scenario)
+compile_generic_step(cfg)
+compile_range_steps(configs, cfg)
+before = {k: set(map(str, getattr(step, k).signatures)) for k in KERNELS}
+compile_locator(configs, cfg)  # the loop as a run calls it (the probe above: as a replay does)
+after = {k: set(map(str, getattr(step, k).signatures)) for k in KERNELS}
+print(json.dumps({k: [len(before[k]), sorted(after[k] - before[k])] for k in KERNELS}))
+"""
+
+
+@pytest.mark.slow
+def test_split_warm_up_compiles_the_loops_own_specialisations(tmp_path):
+    # an empty numba cache (~40 s of compiling, hence slow): with a warm one the kernels' callers
+    # load from it and the callees' dispatchers never see a signature
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    probe = [sys.executable, "-c", SPLIT_PROBE]
+    out = subprocess.run(probe, capture_output=True, text=True, check=True, env=env)
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert res["event_step"] == [1, []]  # one generic step, the one the loop calls
+    assert res["range_event"][0] >= 1 and res["range_event"][1] == []
+    assert res["robust_range_event"][0] >= 1 and res["robust_range_event"][1] == []
 
 
 def test_synthetic_streams_locate_the_resting_tag():

@@ -52,7 +52,7 @@ from .estimation.smoother import smooth
 from .evaluation import UWB_UPDATES, Coverage, Track, score
 from .locator_config import locator_config_for
 from .metrics import RunMetrics, summarize
-from .precompile import join_locator_compile, start_locator_compile
+from .precompile import compile_range_share, join_locator_compile, start_locator_compile
 from .scenario import LoadedScenario, load_scenario
 from .simulation import SimulatedRun, simulate_run
 from .streams import LINK_CLASS_NAMES, LinkClass, RangeStream
@@ -406,10 +406,13 @@ def _execute(tasks: list[tuple], workers: int, progress: Callable[[int, int], No
         return
     # The first replay runs here, before the workers fork: it compiles every numba kernel of the
     # replay (or loads it from numba's cache) once, and the forked workers inherit them instead of
-    # each compiling (cold) or loading (warm) the same kernels again. While it simulates, a helper
-    # compiles the locator's kernels on the other core (forktrack.precompile).
+    # each compiling (cold) or loading (warm) the same kernels again. Meanwhile a helper compiles
+    # the locator's generic step on the other core, and this process compiles the range kernels
+    # before it simulates (forktrack.precompile).
     scenario, run_index, seed, configs, bias_correction, keep = tasks[0]
-    helper = start_locator_compile(configs, locator_config_for(_load(scenario).scenario))
+    cfg = locator_config_for(_load(scenario).scenario)
+    helper = start_locator_compile(cfg)
+    compile_range_share(configs, cfg)
     run = simulate_replay(scenario, run_index, seed)
     join_locator_compile(helper)
     yield evaluate_replay(scenario, run_index, run, configs, bias_correction, keep)

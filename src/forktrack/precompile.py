@@ -1,20 +1,38 @@
-"""Compile the locator's numba kernels in a helper process, beside the simulation's.
+"""Compile the locator's numba kernels in helper processes, beside the simulation's.
 
 On an empty numba cache the first replay of a campaign compiles two independent sets of kernels:
 the simulation's (vehicle, link tracer) and the locator's (the filter core: event loop, IEKF,
 measurement models). Compiled one after the other they take the sum of their compile times; on
-two cores they can take the larger one. :func:`start_locator_compile` forks a helper that runs
-every configuration of the campaign on :func:`synthetic_streams` — a few seconds of a tag at rest
+two cores they can take the larger one. :func:`start_locator_compile` forks helpers that run
+the campaign's configurations on :func:`synthetic_streams` — a few seconds of a tag at rest
 among four anchors, with IMU and flow — so that numba compiles the locator's kernels *and saves
 them to its cache*, while the caller simulates; after :func:`join_locator_compile` the caller's
 own locator calls load those kernels from the cache instead of compiling them. The kernels depend
 on the argument types only (dtypes, dimensions, layouts), never on the values, and the synthetic
-streams go through the same :func:`~forktrack.estimation.run_locator` code as a simulated run's,
-so they reach the same specialisations (``tests/test_precompile.py`` checks this).
+streams go through the same :func:`~forktrack.estimation.locator.prepare_run` code as a
+simulated run's, so they reach the same specialisations (``tests/test_precompile.py`` checks
+this).
 
-Nothing here changes a result: the helper's output is discarded. Where it cannot help (no
+The locator's compile splits in two independent halves, compiled at once on two cores:
+
+- **the generic step**, in a forked helper (:func:`start_locator_compile` →
+  :func:`compile_generic_step`): the generic IEKF of every model but the range's (IMU, flow,
+  odometry), through :func:`~forktrack.estimation.step.generic_event` — about half the locator's
+  compile;
+- **the range kernels**, in the caller (:func:`compile_range_share` →
+  :func:`compile_range_steps`): the range model's IEKF and, for robust configurations, the robust
+  update, for each column set the configurations use, and the flow screen; the caller then
+  simulates its first replay.
+
+After :func:`join_locator_compile` the caller's first locator run compiles only the event loop
+itself (its callees are in memory or in the cache). The loop cannot be compiled before its
+callees — numba compiles a caller's callees while it types the caller — so it is not split
+further. The whole warm-up, :func:`compile_locator`, runs every configuration in one process
+(tests, and callers without a second core to use).
+
+Nothing here changes a result: the helpers' output is discarded. Where they cannot help (no
 ``fork`` start method, no writable numba cache) the caller simply compiles as before; a failure in
-the helper is silent for the same reason. With a warm cache the helper only loads the kernels
+a helper is silent for the same reason. With a warm cache the helpers only load the kernels
 (well under a second, in parallel with the caller's own loading).
 """
 
@@ -25,9 +43,11 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from .estimation import LinkEvidence, LocatorConfig, parse_config, run_locator
+from .estimation import LinkEvidence, LocatorConfig, ObsKind, parse_config, run_locator
+from .estimation.locator import PreparedRun, prepare_run
 from .estimation.models import registry
 from .estimation.smoother import smooth
+from .estimation.step import generic_event, range_event, robust_range_event
 from .streams import Anchors, FlowStream, ImuStream, RangeStream
 
 #: suffix of a smoothed configuration (as :func:`forktrack.campaign.split_smooth`)
@@ -62,39 +82,97 @@ def synthetic_streams() -> tuple[Anchors, RangeStream, ImuStream, FlowStream]:
     return anchors, ranges, imu, flow
 
 
-def compile_locator(configs: Iterable[str], cfg: LocatorConfig | None = None) -> None:
-    """Run every configuration (``+smooth`` ones through the smoother too) once on
-    :func:`synthetic_streams`, in this process: numba compiles (or loads) their kernels."""
-    anchors, ranges, imu, flow = synthetic_streams()
-    zeros = np.zeros(len(ranges))
+def _runs(configs: Iterable[str], cfg: LocatorConfig | None):
+    """(configuration without ``+smooth``, smoothed?, evidence or None) of each distinct
+    configuration, on :func:`synthetic_streams`."""
+    zeros = np.zeros(len(synthetic_streams()[1]))
     evidence = LinkEvidence(zeros, zeros)  # what the classifier configurations receive
     for config in dict.fromkeys(configs):
         smoothed = config.endswith(SMOOTH_SUFFIX)
         name = config[: -len(SMOOTH_SUFFIX)] if smoothed else config
         strategy = parse_config(name)[1]
-        ev = evidence if strategy is not None and strategy.classifier else None
+        yield name, smoothed, evidence if strategy is not None and strategy.classifier else None
+
+
+def compile_locator(configs: Iterable[str], cfg: LocatorConfig | None = None) -> None:
+    """Run every configuration (``+smooth`` ones through the smoother too) once on
+    :func:`synthetic_streams`, in this process: numba compiles (or loads) their kernels."""
+    anchors, ranges, imu, flow = synthetic_streams()
+    for name, smoothed, ev in _runs(configs, cfg):
         est = run_locator(anchors, ranges, imu, flow, name, cfg, keep_covariance=smoothed, evidence=ev)
         if smoothed:
             smooth(est)
 
 
-def _compile_quietly(configs: tuple[str, ...], cfg: LocatorConfig | None) -> None:
+def _prepared(name: str, cfg: LocatorConfig | None, evidence, keep_covariance: bool) -> PreparedRun:
+    anchors, ranges, imu, flow = synthetic_streams()
+    run = prepare_run(anchors, ranges, imu, flow, name, cfg, evidence=evidence,
+                      keep_covariance=keep_covariance)  # fmt: skip
+    assert isinstance(run, PreparedRun), "the synthetic streams initialise"
+    return run
+
+
+def _first_event(run: PreparedRun, range_event_wanted: bool) -> int:
+    """Index of the first range event (or the first other event) of the run's table."""
+    is_range = run.kernel.ev.code == int(ObsKind.RANGE)
+    return int(np.flatnonzero(is_range if range_event_wanted else ~is_range)[0])
+
+
+def compile_generic_step(cfg: LocatorConfig | None = None) -> None:
+    """Compile (or load) the generic event step, with the types the event loop gives it, by one
+    IMU event of a synthetic ``uwb+imu`` run (the step's types do not depend on the
+    configuration)."""
+    run = _prepared("uwb+imu", cfg, None, False)
+    k, e = run.kernel, _first_event(run, False)
+    ev = k.ev
+    generic_event(k.table, k.consts, ev.code[e], ev.t[e], ev.start[e], ev.count[e], k.tab, k.fs, k.st, k.buf)
+
+
+def compile_range_steps(configs: Iterable[str], cfg: LocatorConfig | None = None) -> None:
+    """Compile (or load) the range kernels of every configuration — plain or robust, for its
+    range columns — by one range event of each synthetic run, with the event loop's types."""
+    for name, smoothed, evidence in _runs(configs, cfg):
+        run = _prepared(name, cfg, evidence, smoothed)
+        k = run.kernel
+        e = _first_event(run, True)
+        ev, tab, buf, st = k.ev, k.tab, k.buf, k.st
+        t, s, m = ev.t[e], ev.start[e], ev.count[e]
+        consts = k.consts[int(ObsKind.RANGE)]
+        out = (buf.xo, buf.Po, buf.nu, buf.rw)
+        if k.rp is None:
+            range_event(st.x, st.P, st.t, t, s, m, (tab.y, tab.var, tab.aux), consts, k.range_cols, k.fs, out)
+        else:
+            robust_range_event(st.x, st.P, st.t, t, s, m, tab, consts, k.range_cols, k.fs, k.rp,
+                               st.bad_streak, out, buf.scratch)  # fmt: skip
+
+
+def _generic_quietly(cfg: LocatorConfig | None) -> None:
     try:
-        compile_locator(configs, cfg)
+        compile_generic_step(cfg)
     except Exception:  # a warm-up only: the caller compiles whatever this missed
         pass
 
 
-def start_locator_compile(configs: Iterable[str], cfg: LocatorConfig | None = None):
-    """Fork a helper running :func:`compile_locator` (module docstring); returns it, or None
-    where the platform has no ``fork`` start method (nothing to gain from a spawned helper: it
-    would import everything again)."""
+def start_locator_compile(cfg: LocatorConfig | None = None):
+    """Fork the helper that compiles the generic step (:func:`compile_generic_step`); returns
+    it, or None where the platform has no ``fork`` start method (nothing to gain from a spawned
+    helper: it would import everything again)."""
     if "fork" not in mp.get_all_start_methods():
         return None
     registry.model_table()  # built once here (~0.5 s: numba compiles a typed-list append per model)
-    helper = mp.get_context("fork").Process(target=_compile_quietly, args=(tuple(configs), cfg), daemon=True)
+    helper = mp.get_context("fork").Process(target=_generic_quietly, args=(cfg,), daemon=True)
     helper.start()
     return helper
+
+
+def compile_range_share(configs: Iterable[str], cfg: LocatorConfig | None = None) -> None:
+    """The caller's share of the warm-up, while the helper compiles the generic step:
+    :func:`compile_range_steps`, silently (a failure here only leaves the kernels to compile
+    when the locator first runs)."""
+    try:
+        compile_range_steps(configs, cfg)
+    except Exception:
+        pass
 
 
 def join_locator_compile(helper, timeout_s: float = 900.0) -> None:

@@ -89,10 +89,10 @@ class UpdateResult:
     nis: float  #: νᵀ S⁻¹ ν at the prior linearisation
 
 
-@njit(cache=True, error_model="numpy")
 def make_work(max_m, n):
     """Preallocated :class:`Work` arrays for :func:`iekf_kernel` (rows up to ``max_m``, state
-    length ``n``)."""
+    length ``n``; allocated in Python, where numba types the record exactly as one built in a
+    kernel, without the ~1 s its compiled allocator cost on a cold cache)."""
     return Work(
         np.zeros(max_m),
         np.zeros((max_m, n)),

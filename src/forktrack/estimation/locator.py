@@ -31,6 +31,7 @@ Configurations (sensors + optional robust strategy) are parsed by
 from __future__ import annotations
 
 import dataclasses
+from collections import namedtuple
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -45,7 +46,7 @@ from forktrack.estimation.motion import N_STATE, RANGE_BIAS, StateIndex, StateLa
 from forktrack.estimation.range_tables import event_tables, prepare_ranges
 from forktrack.estimation.range_update import range_columns
 from forktrack.estimation.robust import DOWNWEIGHT_LEVEL, LinkEvidence, RangeStatus, robust_params
-from forktrack.estimation.step import FilterSettings, FilterState, Track, run_events
+from forktrack.estimation.step import FilterSettings, FilterState, Track, make_step_buffers, run_events
 from forktrack.streams import (
     Anchors,
     FlowStream,
@@ -60,7 +61,9 @@ __all__ = [
     "LocatorConfig",
     "config_names",
     "consts_table",
+    "finish_run",
     "parse_config",
+    "prepare_run",
     "run_locator",
     "sensor_streams",
 ]
@@ -153,6 +156,59 @@ def run_locator(
     ``cfg.estimate_imu_bias`` adds the IMU-bias block in configurations with the IMU
     (:mod:`forktrack.estimation.augmented`; ``Estimate.layout`` says where it is).
     """
+    run = prepare_run(
+        anchors, ranges, imu, flow, config_name, cfg, range_sigma_m=range_sigma_m, evidence=evidence,
+        init_window_s=init_window_s, odom=odom, streams=streams, keep_covariance=keep_covariance,
+        estimate_range_bias=estimate_range_bias,
+    )  # fmt: skip
+    if isinstance(run, Estimate):  # never initialised
+        return run
+    run_events(*run.kernel)
+    return finish_run(run)
+
+
+#: the arguments of :func:`~forktrack.estimation.step.run_events`, in its order
+KernelArgs = namedtuple("KernelArgs", "table consts ev tab fs st rp track buf range_cols")
+
+
+@dataclass(frozen=True)
+class PreparedRun:
+    """A run of the locator up to its compiled loop: the loop's arguments (``kernel``) and what
+    :func:`finish_run` needs to turn the filled track into an :class:`Estimate`."""
+
+    kernel: KernelArgs
+    counts: dict[str, int]
+    sensors: object  #: the configuration's sensors (parse_config)
+    strategy: object  #: the robust strategy of the configuration, or None
+    keep_covariance: bool
+    layout: StateLayout
+    n_rows: int  #: input range rows
+    n_range: int  #: range rows of the measurement table
+    kept: np.ndarray  #: input row of each table range row
+    first_used: int  #: table range rows before it belong to the batches up to the initial fix
+    fix: object  #: the initial fix (initialise.Fix)
+
+
+def prepare_run(
+    anchors: Anchors,
+    ranges: RangeStream,
+    imu: ImuStream | None,
+    flow: FlowStream | None,
+    config_name: str,
+    cfg: LocatorConfig | None = None,
+    *,
+    range_sigma_m: np.ndarray | None = None,
+    evidence: LinkEvidence | None = None,
+    init_window_s: float | None = None,
+    odom: OdomStream | None = None,
+    streams: dict | None = None,
+    keep_covariance: bool = False,
+    estimate_range_bias: bool = False,
+) -> PreparedRun | Estimate:
+    """Everything :func:`run_locator` does before its compiled loop (its arguments): the streams
+    cleaned, the initial fix, the measurement and event tables, the filter's records. Returns
+    the (empty) :class:`Estimate` of a run that never initialises. The compile warm-up
+    (:mod:`forktrack.precompile`) calls the loop's kernels on these arguments."""
     cfg = cfg or LocatorConfig()
     sensors, strategy = parse_config(config_name)
     by_name = sensor_streams(imu, flow, odom, streams)
@@ -200,17 +256,26 @@ def run_locator(
     rp = robust_params(strategy, cfg.robust, use_cls)
     max_m = int(max(4, np.max(ev.count, initial=0)))
     cols = range_columns(consts[int(ObsKind.RANGE)], x0.shape[0])
-    run_events(registry.model_table(), consts, ev, tab, fs, st, rp, track, max_m, cols)
-    status, weight = tab.status[:n_range], tab.weight[:n_range]
+    buf = make_step_buffers(max_m, tab.aux.shape[1], x0.shape[0])
+    kernel = KernelArgs(registry.model_table(), consts, ev, tab, fs, st, rp, track, buf, cols)
+    return PreparedRun(kernel, counts, sensors, strategy, bool(keep_covariance), layout,
+                       len(ranges), n_range, kept, int(uwb[1][b0 + 1]), fix)  # fmt: skip
+
+
+def finish_run(run: PreparedRun) -> Estimate:
+    """The :class:`Estimate` of a run whose loop has filled ``run.kernel.track``: per-row
+    outputs, counts, and each input range row's status and weight."""
+    k = run.kernel
+    status, weight = k.tab.status[: run.n_range], k.tab.weight[: run.n_range]
     # ranges of the batches up to the initial fix: not used, or used by the fix
-    bounds = uwb[1]
-    status[: bounds[b0 + 1]] = int(RangeStatus.NOT_USED)
-    status[fix.rows_used] = int(RangeStatus.INIT)
-    weight[: bounds[b0 + 1]] = np.nan
-    weight[fix.rows_used] = 1.0
-    est = _make_estimate(track, counts, sensors, keep_covariance, fs, layout)
-    est = dataclasses.replace(est, init=fix.info)
-    return _with_diagnostics(est, len(ranges), kept, status, weight, track.rej, track.down, strategy)
+    status[: run.first_used] = int(RangeStatus.NOT_USED)
+    status[run.fix.rows_used] = int(RangeStatus.INIT)
+    weight[: run.first_used] = np.nan
+    weight[run.fix.rows_used] = 1.0
+    est = _make_estimate(k.track, run.counts, run.sensors, run.keep_covariance, k.fs, run.layout)
+    est = dataclasses.replace(est, init=run.fix.info)
+    return _with_diagnostics(est, run.n_rows, run.kept, status, weight, k.track.rej, k.track.down,
+                             run.strategy)  # fmt: skip
 
 
 def with_range_bias(x0: np.ndarray, P0: np.ndarray, sigma_m: float) -> tuple[np.ndarray, np.ndarray]:

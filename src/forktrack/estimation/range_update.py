@@ -50,7 +50,6 @@ O_U, O_Z, O_ZS, O_ZN, O_G, O_D = 80, 84, 88, 92, 96, 100
 O_PXO = 104
 
 
-@njit(cache=True, error_model="numpy")
 def make_range_scratch(max_m, n):
     """The scratch vector of :func:`range_iekf` for batches of up to ``max_m`` ranges and a state
     of length ``n``."""

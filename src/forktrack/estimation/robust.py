@@ -382,9 +382,9 @@ def robust_range_update(
     return it, conv, nis, n_gated, alpha
 
 
-@njit(cache=True)
 def make_scratch(max_m, aux_width, n):
-    """:class:`RobustScratch` arrays of :func:`robust_range_update`."""
+    """:class:`RobustScratch` arrays of :func:`robust_range_update` (allocated in Python: a
+    compiled allocator of a record of arrays costs about half a second of compile)."""
     return RobustScratch(
         np.zeros(max_m, np.int64),
         np.zeros(max_m),

@@ -59,6 +59,7 @@ __all__ = [
     "MeasTable",
     "Track",
     "event_step",
+    "generic_event",
     "make_step_buffers",
     "run_events",
     "single_event_step",
@@ -74,9 +75,11 @@ Track = namedtuple("Track", "state cov t code it conv nis rej down P_full infl")
 StepBuffers = namedtuple("StepBuffers", "work scratch xo Po nu rw")
 
 
-@njit(cache=True)
 def make_step_buffers(max_m, aux_width, n):
-    """Work arrays of :func:`event_step` for events of up to ``max_m`` components."""
+    """Work arrays of :func:`event_step` and the range kernels for events of up to ``max_m``
+    components, an aux table ``aux_width`` wide and a state of length ``n`` (allocated in Python
+    and passed to the compiled loop: compiling an allocator of this record of ~30 arrays cost
+    ~2 s on a cold cache, allocating it here costs microseconds per run)."""
     return StepBuffers(
         make_work(max_m, n),
         make_scratch(max_m, aux_width, n),
@@ -165,13 +168,13 @@ def event_step(table, fns, consts, code, t_ev, s, m, tab, fs, st, buf):
 
 
 @njit(cache=True, error_model="numpy")
-def run_events(table, consts, ev, tab, fs, st, rp, track, max_m, range_cols):
-    """The batch loop: :func:`event_step` for every event, output row e + 1 of ``track``.
+def run_events(table, consts, ev, tab, fs, st, rp, track, buf, range_cols):
+    """The batch loop: :func:`event_step` for every event, output row e + 1 of ``track``
+    (``buf``: :func:`make_step_buffers` for the run's largest event).
 
     The records' arrays are taken into locals once, before the loop: reading an array field of a
     record inside the loop costs a reference-count increment and decrement per access, which on
     the ~20 accesses per event was most of a range update's time."""
-    buf = make_step_buffers(max_m, tab.aux.shape[1], st.x.shape[0])
     fns = model_functions(table)
     keep_P = track.P_full.shape[0] > 0
     codes, stamps, starts, counts = ev.code, ev.t, ev.start, ev.count
@@ -245,5 +248,14 @@ def single_event_step(table, consts, code, t_ev, s, m, tab, fs, st, rp, buf, ran
         res = robust_range_event(st.x, st.P, st.t, t_ev, s, m, tab, consts[code], range_cols, fs, rp,
                                  st.bad_streak, out, buf.scratch)  # fmt: skip
         return res[0], res[1], res[2], res[3], res[4]
-    it, conv, nis = event_step(table, model_functions(table), consts, code, t_ev, s, m, tab, fs, st, buf)
+    it, conv, nis = generic_event(table, consts, code, t_ev, s, m, tab, fs, st, buf)
     return it, conv, nis, 0, 0
+
+
+@njit(cache=True, error_model="numpy")
+def generic_event(table, consts, code, t_ev, s, m, tab, fs, st, buf):
+    """:func:`event_step` with the model functions taken from ``table`` here: the generic step
+    from Python, with the argument types :func:`run_events` gives it (so that compiling this
+    compiles the loop's own specialisation of the step: forktrack.precompile compiles it in a
+    helper process beside the range kernels)."""
+    return event_step(table, model_functions(table), consts, code, t_ev, s, m, tab, fs, st, buf)
