@@ -203,6 +203,50 @@ def test_invert_offset_exact_for_monotone_offset(p20, interp):
         assert np.allclose(invert_offset(p, c, apparent_distance(p, c, L)), L, atol=1e-9)
 
 
+def _brute_inverse(p, c, r, mode):
+    """invert_offset by its definition, one range at a time over every linear piece of
+    g(L) = L + offset_c(L) (nearest: row i on [(i − ½)h, (i + ½)h]; linear: between nodes, slope 1
+    past the last), clamped at 0."""
+    off, h = p.offset_m[c], p.step_m
+    if p.interpolation == "nearest":
+        n = off.shape[0]
+        a = np.maximum((np.arange(n) - 0.5) * h, 0.0)
+        b = np.append((np.arange(n - 1) + 0.5) * h, 1e3)
+        ga, gb = a + off, b + off
+    else:
+        a, b = p.grid_m, np.append(p.grid_m[1:], 1e3)
+        ga, gb = a + off, np.append(p.grid_m[1:] + off[1:], 1e3 + off[-1])
+    out = []
+    for ri in np.maximum(r, 0.0):
+        sols, weights = [], []
+        for k in range(a.shape[0]):
+            if ri <= 0 and ga[k] <= 0:
+                sols.append(a[k])
+                weights.append(0.0)
+            elif gb[k] != ga[k] and 0 <= (ri - ga[k]) / (gb[k] - ga[k]) <= 1:
+                sols.append(a[k] + (ri - ga[k]) / (gb[k] - ga[k]) * (b[k] - a[k]))
+                weights.append((b[k] - a[k]) / abs(gb[k] - ga[k]))
+        if not sols:  # the piece end whose clamped g is nearest
+            ends, g = np.concatenate([a, b]), np.maximum(np.concatenate([ga, gb]), 0.0)
+            out.append(ends[np.argmin(np.abs(g - ri))])
+        elif mode == "mean" and ri > 0 and sum(weights) > 0:
+            out.append(np.dot(weights, sols) / sum(weights))
+        else:
+            out.append(sols[int(np.argmin(np.abs(np.array(sols) - ri)))])
+    return np.array(out)
+
+
+@pytest.mark.parametrize("interp", ["nearest", "linear"])
+@pytest.mark.parametrize("mode", ["mean", "closest"])
+def test_invert_offset_equals_its_definition(p20, interp, mode):
+    p = dataclasses.replace(p20, interpolation=interp)
+    rng = np.random.default_rng(4)
+    r = np.concatenate([rng.uniform(-0.5, 16.0, 300), [0.0, 1e-9, 0.05, 0.2, 0.23, 13.95, 14.05]])
+    for c in (LOS, SOFT, HARD):
+        got = invert_offset(p, c, r, mode=mode)
+        assert np.allclose(got, _brute_inverse(p, c, r, mode), rtol=0, atol=1e-12)
+
+
 def test_invert_offset_edges(p20):
     got = invert_offset(p20, np.array([LOS, SOFT, HARD, OUT, LOS]), np.array([0.0, 0.1, 0.0, 5.0, np.nan]))
     assert got[:3].tolist() == [0.0, 0.0, 0.0] and np.isnan(got[3]) and np.isnan(got[4])

@@ -198,34 +198,53 @@ def _segments(profile: ChannelProfile, c: int, top_m: float) -> tuple[np.ndarray
 
 
 def _invert_one_class(profile: ChannelProfile, c: int, r: np.ndarray, mode: str) -> np.ndarray:
-    """Inverse of g for one class over a flat array r (see :func:`invert_offset`)."""
+    """Inverse of g for one class over a flat array r (see :func:`invert_offset`).
+
+    Only pieces that can contain a solution are searched: g on piece k lies in
+    [a_k + min offset, b_k + max offset] (offsets widened to include 0, which also covers the
+    clamp at 0), so for r the candidates are the contiguous pieces with b_k ≥ r − max offset and
+    a_k ≤ r − min offset (a, b ascending) — about 2·max|offset|/h + 2 pieces instead of all of
+    them. Rows with no exact solution fall back to the nearest piece end over all pieces."""
     top = max(float(np.max(r, initial=0.0)), profile.grid_m[-1]) + np.abs(profile.offset_m[c]).max() + 1.0
     a, b, ga, gb = _segments(profile, c, top)
     dg = gb - ga
     # flat-prior weight of a solution on piece k: 1/|g'| = (b − a)/|Δg| (1 for "nearest" rows)
     w_piece = np.where(dg != 0, (b - a) / np.where(dg != 0, np.abs(dg), 1.0), 1e6)
     ends, g_ends = np.concatenate([a, b]), np.maximum(np.concatenate([ga, gb]), 0.0)
+    off = profile.offset_m[c]
+    off_lo, off_hi = min(float(np.min(off)), 0.0), max(float(np.max(off)), 0.0)
+    n_piece = a.shape[0]
     out = np.empty_like(r)
-    for s in range(0, r.shape[0], 4096):  # chunks bound the (m × K) candidate matrix
-        rr = np.maximum(r[s : s + 4096, None], 0.0)
+    for s in range(0, r.shape[0], 4096):  # chunks bound the (m × window) candidate matrix
+        rr1 = np.maximum(r[s : s + 4096], 0.0)
+        first = np.searchsorted(b, rr1 - off_hi, side="left")
+        last = np.searchsorted(a, rr1 - off_lo, side="right") - 1
+        width = max(int(np.max(last - first, initial=0)) + 1, 1)
+        k = first[:, None] + np.arange(width)
+        inside = k <= last[:, None]
+        k = np.minimum(k, n_piece - 1)
+        ak, bk, gak, dgk = a[k], b[k], ga[k], dg[k]
+        rr = rr1[:, None]
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(dg != 0, (rr - ga) / dg, np.where(rr == ga, 0.0, np.nan))
-        hit = (t >= 0) & (t <= 1)
-        cand = np.where(hit, a + np.clip(np.nan_to_num(t), 0, 1) * (b - a), np.nan)
+            t = np.where(dgk != 0, (rr - gak) / dgk, np.where(rr == gak, 0.0, np.nan))
+        hit = (t >= 0) & (t <= 1) & inside
+        cand = np.where(hit, ak + np.clip(np.nan_to_num(t), 0, 1) * (bk - ak), np.nan)
         # r = 0 (a clamped range): every L with g(L) ≤ 0 maps to 0; candidates are where g ≤ 0.
-        zero = (rr <= 0) & (ga <= 0)
-        cand = np.where(zero, a, cand)
+        zero = (rr <= 0) & (gak <= 0) & inside
+        cand = np.where(zero, ak, cand)
         rows = np.arange(rr.shape[0])
         cost = np.where(np.isnan(cand), np.inf, np.abs(cand - rr))
         L = cand[rows, np.argmin(cost, axis=1)]
         if mode == "mean":
-            w = np.where(hit & ~zero, w_piece, 0.0)
+            w = np.where(hit & ~zero, w_piece[k], 0.0)
             wsum = w.sum(axis=1)
             mean = (w * np.nan_to_num(cand)).sum(axis=1) / np.where(wsum > 0, wsum, 1.0)
-            L = np.where((wsum > 0) & (rr[:, 0] > 0), mean, L)
-        # No exact solution (r below min g): take the piece end whose g is nearest to r.
-        fallback = ends[np.argmin(np.abs(g_ends[None, :] - rr), axis=1)]
-        out[s : s + 4096] = np.where(np.isfinite(cost.min(axis=1)), L, fallback)
+            L = np.where((wsum > 0) & (rr1 > 0), mean, L)
+        found = np.isfinite(cost.min(axis=1))
+        if not np.all(found):  # no exact solution (r below min g): the piece end whose g is nearest
+            miss = ~found
+            L[miss] = ends[np.argmin(np.abs(g_ends[None, :] - rr1[miss, None]), axis=1)]
+        out[s : s + 4096] = L
     return out
 
 
