@@ -26,7 +26,7 @@ from forktrack.estimation import (
 from forktrack.estimation import observations as obs
 from forktrack.estimation.iekf import IekfSettings
 from forktrack.estimation.range_robust import deletion_outlier, irls_rho2, irls_weight, range_irls
-from forktrack.estimation.range_update import make_range_scratch, range_columns, range_iekf
+from forktrack.estimation.range_update import STRIDE, make_range_scratch, range_columns, range_iekf
 from forktrack.estimation.robust import RobustParams, make_scratch, robust_range_update
 from forktrack.streams import Anchors, RangeStream
 
@@ -388,10 +388,10 @@ def test_short_scenario_a_campaign_mitigated_uwb_beats_unmitigated():
 def _deletion_statistic(y, var, m, h, H, cols, P_hat):
     """deletion_outlier on rows h, compact H (m × len(cols)) laid out as the range kernels' scratch."""
     oh = 8
-    w = np.zeros(oh + 5 * m)
+    w = np.zeros(oh + (STRIDE + 1) * m)
     w[oh : oh + m] = h
     for j in range(m):
-        w[oh + m + 4 * j : oh + m + 4 * j + len(cols)] = H[j]
+        w[oh + m + STRIDE * j : oh + m + STRIDE * j + len(cols)] = H[j]
     return deletion_outlier(y, var, m, w, oh, oh + m, cols, P_hat)
 
 

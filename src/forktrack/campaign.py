@@ -411,7 +411,7 @@ def _execute(tasks: list[tuple], workers: int, progress: Callable[[int, int], No
     # before it simulates (forktrack.precompile).
     scenario, run_index, seed, configs, bias_correction, keep = tasks[0]
     cfg = locator_config_for(_load(scenario).scenario)
-    helper = start_locator_compile(cfg)
+    helper = start_locator_compile(configs, cfg)
     compile_range_share(configs, cfg)
     run = simulate_replay(scenario, run_index, seed)
     join_locator_compile(helper)

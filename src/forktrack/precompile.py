@@ -47,7 +47,7 @@ from .estimation import LinkEvidence, LocatorConfig, ObsKind, parse_config, run_
 from .estimation.locator import PreparedRun, prepare_run
 from .estimation.models import registry
 from .estimation.smoother import smooth
-from .estimation.step import generic_event, range_event, robust_range_event
+from .estimation.step import FLOW_CODE, IMU_CODE, column_event, generic_event, model_event, robust_range_event
 from .streams import Anchors, FlowStream, ImuStream, RangeStream
 
 #: suffix of a smoothed configuration (as :func:`forktrack.campaign.split_smooth`)
@@ -118,14 +118,35 @@ def _first_event(run: PreparedRun, range_event_wanted: bool) -> int:
     return int(np.flatnonzero(is_range if range_event_wanted else ~is_range)[0])
 
 
-def compile_generic_step(cfg: LocatorConfig | None = None) -> None:
-    """Compile (or load) the generic event step, with the types the event loop gives it, by one
-    IMU event of a synthetic ``uwb+imu`` run (the step's types do not depend on the
-    configuration)."""
-    run = _prepared("uwb+imu", cfg, None, False)
-    k, e = run.kernel, _first_event(run, False)
+def compile_model_steps(configs: Iterable[str], cfg: LocatorConfig | None = None) -> None:
+    """Compile (or load) the IMU's and the flow's column kernels (:func:`~.step.model_event`) of
+    every configuration that has them, by one event of each on its synthetic run, and the
+    generic event step for a configuration with a model that has no column kernel."""
+    done: set = set()
+    for name, smoothed, evidence in _runs(configs, cfg):
+        k = _prepared(name, cfg, evidence, smoothed).kernel
+        ev, tab, buf, st, cols = k.ev, k.tab, k.buf, k.st, k.cols
+        meas, out = (tab.y, tab.var, tab.aux), (buf.xo, buf.Po, buf.nu, buf.rw)
+        models = ((IMU_CODE, cols.imu, cols.imu_angle), (FLOW_CODE, cols.flow, cols.flow_angle))
+        for code, kcols, angle in models:
+            at = np.flatnonzero(ev.code == code)
+            if at.shape[0] and (code, len(kcols)) not in done:
+                e = int(at[0])
+                model_event(k.table, k.consts, ev.code[e], st.x, st.P, st.t, ev.t[e], ev.start[e],
+                            ev.count[e], meas, kcols, angle, k.fs, out, buf.mh, buf.mH)  # fmt: skip
+                done.add((code, len(kcols)))
+        if k.generic is not None and "generic" not in done:
+            compile_generic_step(k)
+            done.add("generic")
+
+
+def compile_generic_step(k) -> None:
+    """Compile (or load) the generic event step with the types the event loop gives it, by the
+    first event of the prepared run ``k`` (:class:`~.locator.KernelArgs`) that is not a range."""
+    e = int(np.flatnonzero(k.ev.code != int(ObsKind.RANGE))[0])
     ev = k.ev
-    generic_event(k.table, k.consts, ev.code[e], ev.t[e], ev.start[e], ev.count[e], k.tab, k.fs, k.st, k.buf)
+    generic_event(k.generic, k.consts, ev.code[e], ev.t[e], ev.start[e], ev.count[e], k.tab, k.fs, k.st,
+                  k.buf)  # fmt: skip
 
 
 def compile_range_steps(configs: Iterable[str], cfg: LocatorConfig | None = None) -> None:
@@ -140,27 +161,28 @@ def compile_range_steps(configs: Iterable[str], cfg: LocatorConfig | None = None
         consts = k.consts[int(ObsKind.RANGE)]
         out = (buf.xo, buf.Po, buf.nu, buf.rw)
         if k.rp is None:
-            range_event(st.x, st.P, st.t, t, s, m, (tab.y, tab.var, tab.aux), consts, k.range_cols, k.fs, out)
+            column_event(st.x, st.P, st.t, t, s, m, (tab.y, tab.var, tab.aux), consts, k.cols.range, None, -1,
+                         k.fs, out)  # fmt: skip
         else:
-            robust_range_event(st.x, st.P, st.t, t, s, m, tab, consts, k.range_cols, k.fs, k.rp,
+            robust_range_event(st.x, st.P, st.t, t, s, m, tab, consts, k.cols.range, k.fs, k.rp,
                                st.bad_streak, out, buf.scratch)  # fmt: skip
 
 
-def _generic_quietly(cfg: LocatorConfig | None) -> None:
+def _models_quietly(configs: tuple[str, ...], cfg: LocatorConfig | None) -> None:
     try:
-        compile_generic_step(cfg)
+        compile_model_steps(configs, cfg)
     except Exception:  # a warm-up only: the caller compiles whatever this missed
         pass
 
 
-def start_locator_compile(cfg: LocatorConfig | None = None):
-    """Fork the helper that compiles the generic step (:func:`compile_generic_step`); returns
-    it, or None where the platform has no ``fork`` start method (nothing to gain from a spawned
+def start_locator_compile(configs: Iterable[str], cfg: LocatorConfig | None = None):
+    """Fork the helper that compiles the IMU's and flow's kernels (:func:`compile_model_steps`);
+    returns it, or None where the platform has no ``fork`` start method (nothing to gain from a spawned
     helper: it would import everything again)."""
     if "fork" not in mp.get_all_start_methods():
         return None
     registry.model_table()  # built once here (~0.5 s: numba compiles a typed-list append per model)
-    helper = mp.get_context("fork").Process(target=_generic_quietly, args=(cfg,), daemon=True)
+    helper = mp.get_context("fork").Process(target=_models_quietly, args=(tuple(configs), cfg), daemon=True)
     helper.start()
     return helper
 

@@ -44,9 +44,16 @@ from forktrack.estimation.initialise import InitInfo, InitWindow, initial_state,
 from forktrack.estimation.models import ObsKind, registry
 from forktrack.estimation.motion import N_STATE, RANGE_BIAS, StateIndex, StateLayout
 from forktrack.estimation.range_tables import event_tables, prepare_ranges
-from forktrack.estimation.range_update import range_columns
 from forktrack.estimation.robust import DOWNWEIGHT_LEVEL, LinkEvidence, RangeStatus, robust_params
-from forktrack.estimation.step import FilterSettings, FilterState, Track, make_step_buffers, run_events
+from forktrack.estimation.step import (
+    COLUMN_CODES,
+    FilterSettings,
+    FilterState,
+    Track,
+    kernel_columns,
+    make_step_buffers,
+    run_events,
+)
 from forktrack.streams import (
     Anchors,
     FlowStream,
@@ -168,7 +175,7 @@ def run_locator(
 
 
 #: the arguments of :func:`~forktrack.estimation.step.run_events`, in its order
-KernelArgs = namedtuple("KernelArgs", "table consts ev tab fs st rp track buf range_cols")
+KernelArgs = namedtuple("KernelArgs", "table consts ev tab fs st rp track buf cols generic")
 
 
 @dataclass(frozen=True)
@@ -255,9 +262,13 @@ def prepare_run(
     use_cls = strategy is not None and strategy.classifier and evidence is not None
     rp = robust_params(strategy, cfg.robust, use_cls)
     max_m = int(max(4, np.max(ev.count, initial=0)))
-    cols = range_columns(consts[int(ObsKind.RANGE)], x0.shape[0])
+    cols = kernel_columns(consts, x0.shape[0], sensors)
     buf = make_step_buffers(max_m, tab.aux.shape[1], x0.shape[0])
-    kernel = KernelArgs(registry.model_table(), consts, ev, tab, fs, st, rp, track, buf, cols)
+    table = registry.model_table()
+    # the generic step only for a sensor without a column kernel (else the loop compiles without it)
+    codes = {registry.model_code(registry.sensor(s).model) for s in sensors}
+    generic = None if codes <= set(COLUMN_CODES) else table
+    kernel = KernelArgs(table, consts, ev, tab, fs, st, rp, track, buf, cols, generic)
     return PreparedRun(kernel, counts, sensors, strategy, bool(keep_covariance), layout,
                        len(ranges), n_range, kept, int(uwb[1][b0 + 1]), fix)  # fmt: skip
 

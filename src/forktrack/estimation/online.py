@@ -54,11 +54,11 @@ from forktrack.estimation.models import ObsKind, flow_from_px4, registry
 from forktrack.estimation.models.flow_quality import FlowOutlierScreen, flow_velocity_variance
 from forktrack.estimation.models.odom import odom_rows
 from forktrack.estimation.motion import IMU_YAW_ERROR, N_STATE, RANGE_BIAS, StateIndex, StateLayout
-from forktrack.estimation.range_update import range_columns
 from forktrack.estimation.robust import RangeStatus, robust_params
 from forktrack.estimation.step import (
     FilterState,
     MeasTable,
+    kernel_columns,
     make_step_buffers,
     single_event_step,
 )
@@ -223,7 +223,7 @@ class OnlineLocator:
         )
         code = registry.model_code(registry.sensor(name).model)
         rp = robust_params(self.strategy, self.cfg.robust, p_soft is not None)
-        cols = range_columns(self._consts[int(ObsKind.RANGE)], self._st.x.shape[0])
+        cols = kernel_columns(self._consts, self._st.x.shape[0], self.sensors)
         table, fs, st, buf = registry.model_table(), self._fs, self._st, self._buf
         res = single_event_step(table, self._consts, code, float(t), 0, m, tab, fs, st, rp, buf, cols)
         if name == "uwb":

@@ -27,6 +27,7 @@ from forktrack.estimation.range_update import (
     O_POO,
     O_Z,
     O_ZS,
+    STRIDE,
     THETA,
     accept_trial,
     cholesky_c,
@@ -95,10 +96,10 @@ def row_variance(w, oH, j, k, Pc, cols, start):
     ``Pc`` None takes P_oo from the scratch, else the matrix's [cols, cols] block."""
     s = start
     for a in range(k):
-        ha = w[oH + 4 * j + a]
+        ha = w[oH + STRIDE * j + a]
         for b in range(k):
-            p = w[O_POO + 4 * a + b] if Pc is None else Pc[cols[a], cols[b]]
-            s += ha * p * w[oH + 4 * j + b]
+            p = w[O_POO + STRIDE * a + b] if Pc is None else Pc[cols[a], cols[b]]
+            s += ha * p * w[oH + STRIDE * j + b]
     return s
 
 
@@ -138,7 +139,7 @@ def range_irls(xp, P, y, var, aux, m, consts, cols, settings, mode, kc, loo_thr,
     n = xp.shape[0]
     k = len(cols)
     max_iter, tol = settings.max_iter, settings.tol
-    oh, oH = prior_rows(xp, P, aux, 0, m, consts, cols, w)
+    oh, oH = prior_rows(xp, P, aux, 0, m, consts, cols, w, None)
     gam = 0.0
     for j in range(m):
         r_eff[j] = var[j]
@@ -153,7 +154,7 @@ def range_irls(xp, P, y, var, aux, m, consts, cols, settings, mode, kc, loo_thr,
     phase = 0  # 0: the plain IEKF to its minimum; 1 (IRLS modes): reweighting from there
     it, converged = 0, False
     while it < max_iter:
-        information(y, r_eff, 0, m, k, w, oh, oH)
+        information(y, r_eff, 0, m, k, w, oh, oH, -1)
         if not cholesky_c(k, w):
             it = 0
             break
@@ -172,7 +173,7 @@ def range_irls(xp, P, y, var, aux, m, consts, cols, settings, mode, kc, loo_thr,
             if mode != IRLS_NONE or loo_thr > 0.0:  # IRLS and LOO need h at the LS solution
                 range_rows(x_out, aux, 0, m, consts, cols, w, oh, oH)
         if not done:
-            accepted, gam_n = line_search(xp, y, r_eff, aux, 0, m, consts, cols, gam, tol, x_out, w)
+            accepted, gam_n = line_search(xp, y, r_eff, aux, 0, m, consts, cols, None, -1, gam, tol, x_out, w)
             if accepted:
                 accept_trial(n, m, k, w)
                 if phase == 1:
@@ -180,7 +181,7 @@ def range_irls(xp, P, y, var, aux, m, consts, cols, settings, mode, kc, loo_thr,
                     rel = (rob - rob_n) / rob if rob > 0.0 else 0.0
                     rob = rob_n
                     reweight(mode, kc, y, var, m, w, oh, r_eff, w_out)
-                    gam = range_cost(y, r_eff, 0, m, w, oh, O_Z, x_out, xp, cols)
+                    gam = range_cost(y, r_eff, 0, m, w, oh, O_Z, x_out, xp, cols, -1)
                 else:
                     rel = (gam - gam_n) / gam
                     gam = gam_n
@@ -198,13 +199,13 @@ def range_irls(xp, P, y, var, aux, m, consts, cols, settings, mode, kc, loo_thr,
             if mode != IRLS_NONE and phase == 0:
                 phase = 1  # IRLS from the least-squares solution (h, H are there)
                 reweight(mode, kc, y, var, m, w, oh, r_eff, w_out)
-                gam = range_cost(y, r_eff, 0, m, w, oh, O_Z, x_out, xp, cols)
+                gam = range_cost(y, r_eff, 0, m, w, oh, O_Z, x_out, xp, cols, -1)
                 rob = robust_cost(mode, kc, y, var, m, w, oh, x_out, xp, cols)
                 continue
             converged = True
             break
     if it > 0 and mode != IRLS_NONE:  # the covariance at the final iterate with the final weights
-        information(y, r_eff, 0, m, k, w, oh, oH)
+        information(y, r_eff, 0, m, k, w, oh, oH, -1)
         if not cholesky_c(k, w):
             it = 0
     if it == 0:

@@ -38,28 +38,34 @@ import numpy as np
 from numba import njit
 
 from forktrack.estimation.iekf import MAX_HALVINGS
-from forktrack.estimation.motion import wrap_angle
+from forktrack.estimation.motion import MAX_STATE, wrap_angle
 
 THETA = 6  #: the heading's state index (the lever arm's column)
 
+#: row stride of the scratch's matrices: the most columns an update on columns can have (the
+#: IMU model's nine: ax, ay, θ, ω, the range offset's column and the IMU-bias block's four)
+STRIDE = MAX_STATE - 4
+DIAG = STRIDE + 1  #: step between diagonal entries of a STRIDE-strided matrix
 # offsets of the scratch vector (make_range_scratch): P_oo, C's Cholesky factor, J, P_oo J, N
-# (4×4 each, row-major), then u, z, z*, the trial z, g = P_oo(u − z), d (4 each); P_xo (n×4)
-# and P_xo N (n×4); then h, H (m×4), 1/r and R⁻¹(y − h) (m each), h and H at the trial point
-O_POO, O_L, O_J, O_PJ, O_N = 0, 16, 32, 48, 64
-O_U, O_Z, O_ZS, O_ZN, O_G, O_D = 80, 84, 88, 92, 96, 100
-O_PXO = 104
+# (STRIDE×STRIDE each, row-major), then u, z, z*, the trial z, g = P_oo(u − z), d (STRIDE each);
+# P_xo (n×STRIDE) and P_xo N (n×STRIDE); then h, H (m×STRIDE), 1/r and R⁻¹(y − h) (m each), h
+# and H at the trial point
+O_POO, O_L, O_J, O_PJ, O_N = (i * STRIDE * STRIDE for i in range(5))
+O_U, O_Z, O_ZS, O_ZN, O_G, O_D = (5 * STRIDE * STRIDE + i * STRIDE for i in range(6))
+O_PXO = 5 * STRIDE * STRIDE + 6 * STRIDE
 
 
 def make_range_scratch(max_m, n):
     """The scratch vector of :func:`range_iekf` for batches of up to ``max_m`` ranges and a state
     of length ``n``."""
-    return np.zeros(O_PXO + 8 * n + 12 * max_m)
+    return np.zeros(O_PXO + 2 * STRIDE * n + (2 * STRIDE + 4) * max_m)
 
 
 @njit(cache=True, error_model="numpy")
 def range_rows(x, aux, s, m, consts, cols, w, oh, oH):
     """h_j and the compact H row on ``cols`` (of x, y, θ, b) of ranges s … s+m−1 at state x into
-    w[oh + j] and w[oH + 4j + a] (models/range.py's equations; ``consts`` its constants)."""
+    w[oh + j] and w[oH + STRIDE·j + a] (models/range.py's equations; ``consts`` its constants).
+    The rows of :func:`column_iekf` for ranges (``ext`` None, :func:`event_rows`)."""
     tag_z, lx, ly, rb = range_geometry(consts, x.shape[0])
     c = math.cos(x[THETA])
     sn = math.sin(x[THETA])
@@ -74,7 +80,7 @@ def range_rows(x, aux, s, m, consts, cols, w, oh, oH):
         dz = tag_z - aux[s + j, 2]
         d = math.sqrt(dx * dx + dy * dy + dz * dz)
         w[oh + j] = d + b
-        q = oH + 4 * j
+        q = oH + STRIDE * j
         inv = 1.0 / d if d > 1e-12 else 0.0
         for a in range(len(cols)):
             col = cols[a]
@@ -89,11 +95,44 @@ def range_rows(x, aux, s, m, consts, cols, w, oh, oH):
 
 
 @njit(cache=True, error_model="numpy")
-def range_cost(y, var, s, m, w, oh, oz, xn, xp, cols):
-    """Γ = Σ (y − h)²/r + zᵀ(x − x⁻)_o."""
+def residual(e, j, angle):
+    """Residual e of component j, wrapped to (−π, π] if j is the event's angle component."""
+    return wrap_angle(e) if j == angle else e
+
+
+@njit(cache=True, error_model="numpy")
+def model_rows(x, aux, s, m, consts, cols, w, oh, oH, ext):
+    """The rows of :func:`column_iekf` for a registered model: ``ext = (evaluate, h, H)`` — the
+    model's compiled evaluate function (a first-class function of models/base.py's signature: h
+    and compact H on its columns) and work arrays it writes into — then h_j → w[oh + j],
+    H_ja → w[oH + STRIDE·j + a] for the ``cols`` (the model's columns that exist in the state, in
+    its order)."""
+    fn, h, H = ext
+    fn(x, m, aux[s : s + m], consts, h, H)
+    for j in range(m):
+        w[oh + j] = h[j]
+        q = oH + STRIDE * j
+        for a in range(len(cols)):
+            w[q + a] = H[j, a]
+
+
+@njit(cache=True, error_model="numpy")
+def event_rows(x, aux, s, m, consts, cols, w, oh, oH, ext):
+    """The event's rows at x: :func:`range_rows` when ``ext`` is None, else :func:`model_rows`.
+    The choice is by ``ext``'s type, so numba compiles only the branch a call site uses (a
+    compiled function passed as a value instead would make every caller uncacheable)."""
+    if ext is None:
+        range_rows(x, aux, s, m, consts, cols, w, oh, oH)
+    else:
+        model_rows(x, aux, s, m, consts, cols, w, oh, oH, ext)
+
+
+@njit(cache=True, error_model="numpy")
+def range_cost(y, var, s, m, w, oh, oz, xn, xp, cols, angle):
+    """Γ = Σ (y − h)²/r + zᵀ(x − x⁻)_o (component ``angle``'s residual wrapped; −1: none)."""
     g = 0.0
     for j in range(m):
-        e = y[s + j] - w[oh + j]
+        e = residual(y[s + j] - w[oh + j], j, angle)
         g += e * e / var[s + j]
     for a in range(len(cols)):
         g += w[oz + a] * (xn[cols[a]] - xp[cols[a]])
@@ -104,7 +143,7 @@ def range_cost(y, var, s, m, w, oh, oz, xn, xp, cols):
 def range_state(xp, w, oz, n, k, out):
     """out = x⁻ + P_xo z for the z at w[oz:oz+k]."""
     for i in range(n):
-        q = O_PXO + 4 * i
+        q = O_PXO + STRIDE * i
         t = xp[i]
         for a in range(k):
             t += w[q + a] * w[oz + a]
@@ -112,25 +151,26 @@ def range_state(xp, w, oz, n, k, out):
 
 
 @njit(cache=True, error_model="numpy")
-def information(y, var, s, m, k, w, oh, oH):
-    """J = Hᵀ R⁻¹ H (k×k, stride 4) into w[O_J], u = Hᵀ R⁻¹ (y − h) into w[O_U] (1/r and
-    R⁻¹(y − h) per range in w[oe], w[oe + m], as the generic kernel sums them)."""
-    oe = oH + 4 * m
+def information(y, var, s, m, k, w, oh, oH, angle):
+    """J = Hᵀ R⁻¹ H (k×k, stride STRIDE) into w[O_J], u = Hᵀ R⁻¹ (y − h) into w[O_U] (1/r and
+    R⁻¹(y − h) per component in w[oe], w[oe + m], as the generic kernel sums them; component
+    ``angle``'s residual wrapped, −1: none)."""
+    oe = oH + STRIDE * m
     for j in range(m):
         iv = 1.0 / var[s + j]
         w[oe + j] = iv
-        w[oe + m + j] = (y[s + j] - w[oh + j]) * iv
+        w[oe + m + j] = residual(y[s + j] - w[oh + j], j, angle) * iv
     for a in range(k):
         t = 0.0
         for j in range(m):
-            t += w[oH + 4 * j + a] * w[oe + m + j]
+            t += w[oH + STRIDE * j + a] * w[oe + m + j]
         w[O_U + a] = t
         for b in range(a + 1):
             t = 0.0
             for j in range(m):
-                t += w[oH + 4 * j + a] * w[oH + 4 * j + b] * w[oe + j]
-            w[O_J + 4 * a + b] = t
-            w[O_J + 4 * b + a] = t
+                t += w[oH + STRIDE * j + a] * w[oH + STRIDE * j + b] * w[oe + j]
+            w[O_J + STRIDE * a + b] = t
+            w[O_J + STRIDE * b + a] = t
 
 
 @njit(cache=True, error_model="numpy")
@@ -141,27 +181,27 @@ def cholesky_c(k, w):
         for b in range(k):
             t = 0.0
             for c in range(k):
-                t += w[O_POO + 4 * a + c] * w[O_J + 4 * c + b]
-            w[O_PJ + 4 * a + b] = t
+                t += w[O_POO + STRIDE * a + c] * w[O_J + STRIDE * c + b]
+            w[O_PJ + STRIDE * a + b] = t
     for a in range(k):
         for b in range(a + 1):
-            t = w[O_POO + 4 * a + b]
+            t = w[O_POO + STRIDE * a + b]
             for c in range(k):
-                t += w[O_PJ + 4 * a + c] * w[O_POO + 4 * c + b]
-            w[O_L + 4 * a + b] = t  # C's lower triangle, factored in place below
+                t += w[O_PJ + STRIDE * a + c] * w[O_POO + STRIDE * c + b]
+            w[O_L + STRIDE * a + b] = t  # C's lower triangle, factored in place below
     for j in range(k):
-        d = w[O_L + 5 * j]
+        d = w[O_L + DIAG * j]
         for c in range(j):
-            d -= w[O_L + 4 * j + c] * w[O_L + 4 * j + c]
+            d -= w[O_L + STRIDE * j + c] * w[O_L + STRIDE * j + c]
         if not d > 0.0:
             return False
         d = math.sqrt(d)
-        w[O_L + 5 * j] = d
+        w[O_L + DIAG * j] = d
         for i in range(j + 1, k):
-            t = w[O_L + 4 * i + j]
+            t = w[O_L + STRIDE * i + j]
             for c in range(j):
-                t -= w[O_L + 4 * i + c] * w[O_L + 4 * j + c]
-            w[O_L + 4 * i + j] = t / d
+                t -= w[O_L + STRIDE * i + c] * w[O_L + STRIDE * j + c]
+            w[O_L + STRIDE * i + j] = t / d
     return True
 
 
@@ -171,13 +211,13 @@ def chol_solve_c(k, w, ob):
     for i in range(k):
         t = w[ob + i]
         for c in range(i):
-            t -= w[O_L + 4 * i + c] * w[ob + c]
-        w[ob + i] = t / w[O_L + 5 * i]
+            t -= w[O_L + STRIDE * i + c] * w[ob + c]
+        w[ob + i] = t / w[O_L + DIAG * i]
     for i in range(k - 1, -1, -1):
         t = w[ob + i]
         for c in range(i + 1, k):
-            t -= w[O_L + 4 * c + i] * w[ob + c]
-        w[ob + i] = t / w[O_L + 5 * i]
+            t -= w[O_L + STRIDE * c + i] * w[ob + c]
+        w[ob + i] = t / w[O_L + DIAG * i]
 
 
 @njit(cache=True, error_model="numpy")
@@ -187,7 +227,7 @@ def newton_direction(k, w):
     for a in range(k):
         t = 0.0
         for b in range(k):
-            t += w[O_POO + 4 * a + b] * (w[O_U + b] - w[O_Z + b])
+            t += w[O_POO + STRIDE * a + b] * (w[O_U + b] - w[O_Z + b])
         w[O_G + a] = t
         w[O_D + a] = t
     chol_solve_c(k, w, O_D)
@@ -203,27 +243,27 @@ def range_posterior(P, n, k, w, P_out):
     """P_out = P⁻ − P_xo N P_xoᵀ with N = C⁻¹ (P_oo J), symmetrised, from the last linearisation."""
     for b in range(k):  # N's column b: C⁻¹ (P_oo J)[:, b]
         for a in range(k):
-            w[O_G + a] = w[O_PJ + 4 * a + b]
+            w[O_G + a] = w[O_PJ + STRIDE * a + b]
         chol_solve_c(k, w, O_G)
         for a in range(k):
-            w[O_N + 4 * a + b] = w[O_G + a]
+            w[O_N + STRIDE * a + b] = w[O_G + a]
     for a in range(k):
         for b in range(a):
-            t = 0.5 * (w[O_N + 4 * a + b] + w[O_N + 4 * b + a])
-            w[O_N + 4 * a + b] = t
-            w[O_N + 4 * b + a] = t
-    opn = O_PXO + 4 * n
+            t = 0.5 * (w[O_N + STRIDE * a + b] + w[O_N + STRIDE * b + a])
+            w[O_N + STRIDE * a + b] = t
+            w[O_N + STRIDE * b + a] = t
+    opn = O_PXO + STRIDE * n
     for i in range(n):
         for b in range(k):
             t = 0.0
             for a in range(k):
-                t += w[O_PXO + 4 * i + a] * w[O_N + 4 * a + b]
-            w[opn + 4 * i + b] = t
+                t += w[O_PXO + STRIDE * i + a] * w[O_N + STRIDE * a + b]
+            w[opn + STRIDE * i + b] = t
     for i in range(n):
         for c in range(i + 1):
             t = P[i, c]
             for b in range(k):
-                t -= w[opn + 4 * i + b] * w[O_PXO + 4 * c + b]
+                t -= w[opn + STRIDE * i + b] * w[O_PXO + STRIDE * c + b]
             P_out[i, c] = t
             P_out[c, i] = t
 
@@ -235,19 +275,19 @@ def load_prior(P, n, cols, w):
     for a in range(k):
         ca = cols[a]
         for i in range(n):
-            w[O_PXO + 4 * i + a] = P[i, ca]
+            w[O_PXO + STRIDE * i + a] = P[i, ca]
         for b in range(k):
-            w[O_POO + 4 * a + b] = P[ca, cols[b]]
+            w[O_POO + STRIDE * a + b] = P[ca, cols[b]]
         w[O_Z + a] = 0.0
 
 
 @njit(cache=True, error_model="numpy")
-def prior_rows(xp, P, aux, s, m, consts, cols, w):
-    """P_oo, P_xo (:func:`load_prior`) and the rows h, H of ranges s … s+m−1 at the prior x⁻
-    into the scratch; returns their offsets (oh, oH)."""
+def prior_rows(xp, P, aux, s, m, consts, cols, w, ext):
+    """P_oo, P_xo (:func:`load_prior`) and the rows h, H of components s … s+m−1 at the prior x⁻
+    (:func:`event_rows`) into the scratch; returns their offsets (oh, oH)."""
     oh, oH, _, _ = row_offsets(xp.shape[0], m)
     load_prior(P, xp.shape[0], cols, w)
-    range_rows(xp, aux, s, m, consts, cols, w, oh, oH)
+    event_rows(xp, aux, s, m, consts, cols, w, oh, oH, ext)
     return oh, oH
 
 
@@ -255,14 +295,14 @@ def prior_rows(xp, P, aux, s, m, consts, cols, w):
 def row_offsets(n, m):
     """Offsets in the scratch of h, H at the iterate and at the trial point for m ranges and a
     state of length n (after H: 1/r and R⁻¹(y − h), :func:`information`'s)."""
-    oh = O_PXO + 8 * n
+    oh = O_PXO + 2 * STRIDE * n
     oH = oh + m
-    ohn = oH + 6 * m
+    ohn = oH + (STRIDE + 2) * m
     return oh, oH, ohn, ohn + m
 
 
 @njit(cache=True, error_model="numpy")
-def line_search(xp, y, r_var, aux, s, m, consts, cols, gam, tol, x_out, w):
+def line_search(xp, y, r_var, aux, s, m, consts, cols, ext, angle, gam, tol, x_out, w):
     """Trial z ← (1 − µ)z + µz* (w[O_ZN]) for µ = 1, ½, ¼, … until Γ (variances ``r_var``)
     decreases; the trial state is left in x_out and its rows at the trial offsets. Returns
     ``(accepted, Γ_trial)``; a change within ``tol`` relative (either sign) ends the search,
@@ -278,8 +318,8 @@ def line_search(xp, y, r_var, aux, s, m, consts, cols, gam, tol, x_out, w):
         for a in range(k):
             w[O_ZN + a] = (1.0 - mu) * w[O_Z + a] + mu * w[O_ZS + a]
         range_state(xp, w, O_ZN, n, k, x_out)
-        range_rows(x_out, aux, s, m, consts, cols, w, ohn, oHn)
-        gam_n = range_cost(y, r_var, s, m, w, ohn, O_ZN, x_out, xp, cols)
+        event_rows(x_out, aux, s, m, consts, cols, w, ohn, oHn, ext)
+        gam_n = range_cost(y, r_var, s, m, w, ohn, O_ZN, x_out, xp, cols, angle)
         if gam_n < gam or gam_n - gam <= tol * gam:
             return gam_n <= gam, gam_n
         mu *= 0.5
@@ -295,7 +335,7 @@ def accept_trial(n, m, k, w):
         w[O_Z + a] = w[O_ZN + a]
     for j in range(m):
         w[oh + j] = w[ohn + j]
-    for j in range(4 * m):
+    for j in range(STRIDE * m):
         w[oH + j] = w[oHn + j]
 
 
@@ -306,19 +346,31 @@ def range_iekf(xp, P, y, var, aux, s, m, consts, cols, max_iter, tol, x_out, P_o
     the state columns the ranges observe (:func:`range_columns`: a tuple whose length is a
     compile-time constant). Outputs as :func:`~forktrack.estimation.iekf.iekf_kernel`: returns
     ``(iterations, converged, nis)`` and writes x_out, P_out, ν into nu_out[:m]."""
+    return column_iekf(
+        xp, P, y, var, aux, s, m, consts, cols, None, -1, max_iter, tol, x_out, P_out, nu_out, w
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def column_iekf(xp, P, y, var, aux, s, m, consts, cols, ext, angle, max_iter, tol, x_out, P_out, nu_out, w):
+    """The IEKF update of components s … s+m−1 on the compile-time columns ``cols``, the model's
+    h and compact H written into the scratch by :func:`event_rows` (``ext`` None: the range
+    model's :func:`range_rows`; else :func:`model_rows` with a registered model's evaluate
+    function); component ``angle`` of the event is an angle (residual wrapped; −1: none).
+    Returns and writes as :func:`range_iekf`."""
     n = xp.shape[0]
     k = len(cols)
-    oh, oH = prior_rows(xp, P, aux, s, m, consts, cols, w)
+    oh, oH = prior_rows(xp, P, aux, s, m, consts, cols, w, ext)
     gam = 0.0
     for j in range(m):
-        e = y[s + j] - w[oh + j]
+        e = residual(y[s + j] - w[oh + j], j, angle)
         nu_out[j] = e
         gam += e * e / var[s + j]
     for i in range(n):
         x_out[i] = xp[i]
     it, converged, nis = 0, False, np.nan
     while it < max_iter:
-        information(y, var, s, m, k, w, oh, oH)
+        information(y, var, s, m, k, w, oh, oH, angle)
         if not cholesky_c(k, w):
             it = 0
             break
@@ -335,7 +387,7 @@ def range_iekf(xp, P, y, var, aux, s, m, consts, cols, max_iter, tol, x_out, P_o
             range_state(xp, w, O_Z, n, k, x_out)
             converged = True
             break
-        accepted, gam_n = line_search(xp, y, var, aux, s, m, consts, cols, gam, tol, x_out, w)
+        accepted, gam_n = line_search(xp, y, var, aux, s, m, consts, cols, ext, angle, gam, tol, x_out, w)
         if not accepted:
             range_state(xp, w, O_Z, n, k, x_out)  # back to the iterate
             converged = True

@@ -279,7 +279,7 @@ def gate_and_classify(
                 f = 1.0 + ps * (rp.soft_scale - 1.0) + ph * (rp.hard_scale - 1.0)
                 v_nom[j] = var[s + j] * f
                 weight[s + j] = 1.0 / f
-    oh, oH = prior_rows(xp, P, aux, s, m, consts, cols, w)
+    oh, oH = prior_rows(xp, P, aux, s, m, consts, cols, w, None)
     n_gated = 0
     for j in range(m):
         if status[s + j] != ST_USED:

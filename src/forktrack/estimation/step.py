@@ -32,10 +32,12 @@ rows — these two are what the smoother needs).
 
 from __future__ import annotations
 
+import warnings
 from collections import namedtuple
 
 import numpy as np
 from numba import njit
+from numba.core.errors import NumbaExperimentalFeatureWarning
 
 from forktrack.estimation.iekf import (
     IekfSettings,
@@ -47,32 +49,69 @@ from forktrack.estimation.iekf import (
 )
 from forktrack.estimation.linalg import copy_matrix, copy_vector
 from forktrack.estimation.models.builtin import ObsKind
-from forktrack.estimation.motion import RANGE_BIAS, predict_inplace
-from forktrack.estimation.range_update import make_range_scratch, range_iekf
+from forktrack.estimation.models.flow import FLOW_MODEL
+from forktrack.estimation.models.imu import IMU_MODEL
+from forktrack.estimation.motion import IMU_BIAS_STATES, N_STATE, RANGE_BIAS, predict_inplace
+from forktrack.estimation.range_update import STRIDE, column_iekf, make_range_scratch, range_columns
 from forktrack.estimation.robust import DOWNWEIGHT_LEVEL, ST_USED, make_scratch, robust_range_update
 
 __all__ = [
+    "Columns",
     "Events",
     "FilterSettings",
     "FilterState",
     "IekfSettings",
     "MeasTable",
     "Track",
+    "column_event",
     "event_step",
     "generic_event",
+    "kernel_columns",
     "make_step_buffers",
+    "model_event",
     "run_events",
     "single_event_step",
 ]
 
+# The column kernels receive a model's evaluate function as a first-class function value; numba
+# warns at every such call it compiles, though the registry has relied on the feature all along.
+FIRST_CLASS_WARNING = "First-class function type feature is experimental"
+warnings.filterwarnings("ignore", message=FIRST_CLASS_WARNING, category=NumbaExperimentalFeatureWarning)
+
 RANGE_CODE = int(ObsKind.RANGE)
+IMU_CODE = int(ObsKind.IMU)
+FLOW_CODE = int(ObsKind.FLOW)
 
 MeasTable = namedtuple("MeasTable", "y var aux p_soft p_hard status weight")
 Events = namedtuple("Events", "code t start count")
 FilterSettings = namedtuple("FilterSettings", "q_lin q_ang q_bias iekf")
 FilterState = namedtuple("FilterState", "x P t bad_streak")
 Track = namedtuple("Track", "state cov t code it conv nis rej down P_full infl")
-StepBuffers = namedtuple("StepBuffers", "work scratch xo Po nu rw")
+StepBuffers = namedtuple("StepBuffers", "work scratch xo Po nu rw mh mH")
+#: the compile-time column sets of the models with a column kernel (range_update.column_iekf):
+#: the range model's, the IMU's and the flow's state columns (tuples), and the IMU's and the
+#: flow's angle component (−1: none)
+Columns = namedtuple("Columns", "range imu flow imu_angle flow_angle")
+
+
+#: model codes with a column kernel (the rest go through the generic step)
+COLUMN_CODES = (RANGE_CODE, IMU_CODE, FLOW_CODE)
+
+
+def kernel_columns(consts: np.ndarray, n: int, sensors) -> Columns:
+    """The :class:`Columns` of a run with the models' constants ``consts`` (rows by model code) and
+    a state of length ``n``: the range model's (:func:`~.range_update.range_columns`), and the
+    IMU's and flow's columns that exist in the state. A run without the IMU gets the IMU columns
+    of a state with the IMU-bias block, so that it shares the compiled loop (the tuples' lengths
+    select it) with the runs that have one; the branch never runs."""
+    n_imu = n if "imu" in sensors else N_STATE + IMU_BIAS_STATES
+    return Columns(
+        range_columns(consts[RANGE_CODE], n),
+        tuple(c for c in IMU_MODEL.cols if c < n_imu),
+        tuple(c for c in FLOW_MODEL.cols if c < n),
+        IMU_MODEL.angles[0] if IMU_MODEL.angles else -1,
+        FLOW_MODEL.angles[0] if FLOW_MODEL.angles else -1,
+    )
 
 
 def make_step_buffers(max_m, aux_width, n):
@@ -87,27 +126,29 @@ def make_step_buffers(max_m, aux_width, n):
         np.zeros((n, n)),
         np.zeros(max_m),
         make_range_scratch(max_m, n),
+        np.zeros(max_m),
+        np.zeros((max_m, STRIDE)),
     )
 
 
 @njit(cache=True, error_model="numpy")
-def range_event(x, P, t_now, t_ev, s, m, meas, consts, cols, fs, out):
-    """A plain range event: predict (x, P) to ``t_ev`` (``t_now`` (1,) advanced), then the range
-    model's specialised IEKF (:func:`~forktrack.estimation.range_update.range_iekf` on the columns
-    ``cols``) over rows s … s+m−1 of ``meas`` = the measurement table's (y, var, aux), and
-    (x, P) ← the posterior; ``out`` = (x_out, P_out, ν, scratch) of the step buffers. Returns
-    ``(iterations, converged, nis)``. The batch loop and the online locator call this instead of
-    :func:`event_step` for ranges without a robust strategy; its arguments are the few arrays it
-    uses (passing the step's whole buffer record, ~40 arrays, to a call costs more than the
-    update)."""
+def column_event(x, P, t_now, t_ev, s, m, meas, consts, cols, ext, angle, fs, out):
+    """An event on a compile-time column set: predict (x, P) to ``t_ev`` (``t_now`` (1,)
+    advanced), then :func:`~forktrack.estimation.range_update.column_iekf` on the columns
+    ``cols`` over rows s … s+m−1 of ``meas`` = the measurement table's (y, var, aux), and
+    (x, P) ← the posterior; ``out`` = (x_out, P_out, ν, scratch) of the step buffers. ``ext``
+    None: the range model's rows (a plain range event); ``(evaluate, h, H)``: a registered
+    model's (the IMU's and the flow's in the loop), ``angle`` its angle component (−1: none).
+    Returns ``(iterations, converged, nis)``. Its arguments are the few arrays it uses (passing
+    the step's whole buffer record, ~40 arrays, to a call costs more than a range update)."""
     dt = t_ev - t_now[0]
     if dt > 0.0:
         predict_inplace(x, P, dt, fs.q_lin, fs.q_ang, fs.q_bias)
         t_now[0] = t_ev
     y, var, aux = meas
     xo, Po, nu, rw = out
-    it, conv, nis = range_iekf(
-        x, P, y, var, aux, s, m, consts, cols, fs.iekf.max_iter, fs.iekf.tol, xo, Po, nu, rw
+    it, conv, nis = column_iekf(
+        x, P, y, var, aux, s, m, consts, cols, ext, angle, fs.iekf.max_iter, fs.iekf.tol, xo, Po, nu, rw
     )
     copy_vector(xo, x)
     copy_matrix(Po, P)
@@ -168,9 +209,11 @@ def event_step(table, fns, consts, code, t_ev, s, m, tab, fs, st, buf):
 
 
 @njit(cache=True, error_model="numpy")
-def run_events(table, consts, ev, tab, fs, st, rp, track, buf, range_cols):
-    """The batch loop: :func:`event_step` for every event, output row e + 1 of ``track``
-    (``buf``: :func:`make_step_buffers` for the run's largest event).
+def run_events(table, consts, ev, tab, fs, st, rp, track, buf, cols, generic):
+    """The batch loop: every event through its kernel (:func:`dispatch`), output row e + 1 of
+    ``track`` (``buf``: :func:`make_step_buffers` for the run's largest event; ``cols``:
+    :class:`Columns`; ``generic``: the model table when the configuration has a model without a
+    column kernel, else None — the loop then compiles without the generic step).
 
     The records' arrays are taken into locals once, before the loop: reading an array field of a
     record inside the loop costs a reference-count increment and decrement per access, which on
@@ -189,30 +232,37 @@ def run_events(table, consts, ev, tab, fs, st, rp, track, buf, range_cols):
     nis_out, rej_out, down_out, P_full, infl_out = track.nis, track.rej, track.down, track.P_full, track.infl
     x, P, t_now = st.x, st.P, st.t
     with_bias = cov.shape[1] > 3  # the range offset's variance
-    range_consts = consts[RANGE_CODE]
-    range_meas = (tab.y, tab.var, tab.aux)
-    range_out = (buf.xo, buf.Po, buf.nu, buf.rw)
+    meas = (tab.y, tab.var, tab.aux)
+    out = (buf.xo, buf.Po, buf.nu, buf.rw)
+    range_consts, imu_consts, flow_consts = consts[RANGE_CODE], consts[IMU_CODE], consts[FLOW_CODE]
+    imu_ext = (fns[IMU_CODE], buf.mh, buf.mH)
+    flow_ext = (fns[FLOW_CODE], buf.mh, buf.mH)
     sc, bad_streak = buf.scratch, st.bad_streak
     for e in range(codes.shape[0]):  # the dispatch of single_event_step
         c = codes[e]
+        t_ev, s, m = stamps[e], starts[e], counts[e]
         nrej = 0
         ndown = 0
         infl = 1.0
         if c == RANGE_CODE:
             if rp is None:
-                it, conv, nis = range_event(
-                    x, P, t_now, stamps[e], starts[e], counts[e], range_meas, range_consts, range_cols, fs,
-                    range_out,
-                )  # fmt: skip
+                it, conv, nis = column_event(
+                    x, P, t_now, t_ev, s, m, meas, range_consts, cols.range, None, -1, fs, out
+                )
             else:
                 it, conv, nis, nrej, ndown, infl = robust_range_event(
-                    x, P, t_now, stamps[e], starts[e], counts[e], tab, range_consts, range_cols, fs, rp,
-                    bad_streak, range_out, sc,
-                )  # fmt: skip
-        else:
-            it, conv, nis = event_step(
-                table, fns, consts, c, stamps[e], starts[e], counts[e], tab, fs, st, buf
-            )
+                    x, P, t_now, t_ev, s, m, tab, range_consts, cols.range, fs, rp, bad_streak, out, sc
+                )
+        elif c == IMU_CODE:
+            it, conv, nis = column_event(x, P, t_now, t_ev, s, m, meas, imu_consts, cols.imu, imu_ext,
+                                         cols.imu_angle, fs, out)  # fmt: skip
+        elif c == FLOW_CODE:
+            it, conv, nis = column_event(x, P, t_now, t_ev, s, m, meas, flow_consts, cols.flow, flow_ext,
+                                         cols.flow_angle, fs, out)  # fmt: skip
+        elif generic is not None:
+            it, conv, nis = event_step(generic, fns, consts, c, t_ev, s, m, tab, fs, st, buf)
+        else:  # no such event in a run without the generic step (locator.prepare_run)
+            it, conv, nis = 0, False, np.nan
         r = e + 1
         for k in range(x.shape[0]):
             state[r, k] = x[k]
@@ -236,20 +286,40 @@ def run_events(table, consts, ev, tab, fs, st, rp, track, buf, range_cols):
 
 
 @njit(cache=True, error_model="numpy")
-def single_event_step(table, consts, code, t_ev, s, m, tab, fs, st, rp, buf, range_cols):
-    """One event from Python (the online locator), dispatched as :func:`run_events` does.
+def single_event_step(table, consts, code, t_ev, s, m, tab, fs, st, rp, buf, cols):
+    """One event from Python (the online locator), dispatched as :func:`run_events` does (with
+    the generic step: the online locator takes any configuration).
     Returns ``(iterations, converged, nis, rejected, downweighted)``."""
+    out = (buf.xo, buf.Po, buf.nu, buf.rw)
+    meas = (tab.y, tab.var, tab.aux)
     if code == RANGE_CODE:
-        out = (buf.xo, buf.Po, buf.nu, buf.rw)
         if rp is None:
-            meas = (tab.y, tab.var, tab.aux)
-            it, conv, nis = range_event(st.x, st.P, st.t, t_ev, s, m, meas, consts[code], range_cols, fs, out)
+            it, conv, nis = column_event(
+                st.x, st.P, st.t, t_ev, s, m, meas, consts[code], cols.range, None, -1, fs, out
+            )
             return it, conv, nis, 0, 0
-        res = robust_range_event(st.x, st.P, st.t, t_ev, s, m, tab, consts[code], range_cols, fs, rp,
+        res = robust_range_event(st.x, st.P, st.t, t_ev, s, m, tab, consts[code], cols.range, fs, rp,
                                  st.bad_streak, out, buf.scratch)  # fmt: skip
         return res[0], res[1], res[2], res[3], res[4]
+    if code == IMU_CODE:  # (two calls: the column tuples' types differ)
+        it, conv, nis = model_event(table, consts, code, st.x, st.P, st.t, t_ev, s, m, meas, cols.imu,
+                                    cols.imu_angle, fs, out, buf.mh, buf.mH)  # fmt: skip
+        return it, conv, nis, 0, 0
+    if code == FLOW_CODE:
+        it, conv, nis = model_event(table, consts, code, st.x, st.P, st.t, t_ev, s, m, meas, cols.flow,
+                                    cols.flow_angle, fs, out, buf.mh, buf.mH)  # fmt: skip
+        return it, conv, nis, 0, 0
     it, conv, nis = generic_event(table, consts, code, t_ev, s, m, tab, fs, st, buf)
     return it, conv, nis, 0, 0
+
+
+@njit(cache=True, error_model="numpy")
+def model_event(table, consts, code, x, P, t_now, t_ev, s, m, meas, cols, angle, fs, out, mh, mH):
+    """:func:`column_event` for registered model ``code`` of ``table`` (its evaluate function,
+    work arrays ``mh``, ``mH``) on ``cols`` with angle component ``angle``: the IMU's and the
+    flow's kernel from Python, with the argument types :func:`run_events` gives it."""
+    ext = (model_functions(table)[code], mh, mH)
+    return column_event(x, P, t_now, t_ev, s, m, meas, consts[code], cols, ext, angle, fs, out)
 
 
 @njit(cache=True, error_model="numpy")
