@@ -76,7 +76,7 @@ def column(code, xp, P, y, var, aux, consts):
     n, m = xp.shape[0], y.shape[0]
     table = np.zeros((len(registry.model_table().ncols), 4))
     table[code, : consts.shape[0]] = consts
-    cols = kernel_columns(table, n, ("uwb", "imu", "flow"))
+    cols = kernel_columns(table, n)
     kc, angle = (cols.imu, cols.imu_angle) if code == IMU else (cols.flow, cols.flow_angle)
     buf = make_step_buffers(m, aux.shape[1], n)
     x, Pc, t = xp.copy(), P.copy(), np.array([1.0])
@@ -117,11 +117,26 @@ def test_column_kernel_equals_generic_on_random_problems(code, n):
 
 def test_columns_of_each_layout():
     table = np.zeros((len(registry.model_table().ncols), 4))
-    assert kernel_columns(table, 8, ("uwb", "imu")).imu == (4, 5, 6, 7)
-    assert kernel_columns(table, 12, ("uwb", "imu")).imu == (4, 5, 6, 7, 8, 9, 10, 11)
-    assert kernel_columns(table, 13, ("uwb", "imu")).imu == tuple(range(4, 13))
-    # without the IMU: the bias layout's columns, so the loop is the one the IMU runs compile
-    assert kernel_columns(table, 8, ("uwb",)).imu == (4, 5, 6, 7, 8, 9, 10, 11)
-    assert kernel_columns(table, 9, ("uwb", "flow")).flow == (2, 3, 6, 7)
-    assert kernel_columns(table, 8, ("uwb", "imu")).imu_angle == 2
-    assert kernel_columns(table, 8, ("uwb", "flow")).flow_angle == -1
+    assert kernel_columns(table, 8).imu == (4, 5, 6, 7)
+    assert kernel_columns(table, 12).imu == (4, 5, 6, 7, 8, 9, 10, 11)
+    assert kernel_columns(table, 13).imu == tuple(range(4, 13))
+    # a run without the IMU passes the state length an IMU run of its configuration has
+    assert kernel_columns(table, 8, 12).imu == (4, 5, 6, 7, 8, 9, 10, 11)
+    assert kernel_columns(table, 9).flow == (2, 3, 6, 7)
+    assert kernel_columns(table, 8).imu_angle == 2
+    assert kernel_columns(table, 8).flow_angle == -1 and kernel_columns(table, 8).range_angle == -1
+
+
+def test_runs_with_and_without_the_imu_share_one_loop():
+    """A run without the IMU gets the IMU columns its configuration gives a run with one (the
+    loop's compiled specialisation is chosen by the tuples' lengths)."""
+    from forktrack.estimation import LocatorConfig
+    from forktrack.estimation.locator import prepare_run
+    from forktrack.precompile import synthetic_streams
+
+    anchors, ranges, imu, flow = synthetic_streams()
+    for bias in (False, True):
+        cfg = LocatorConfig(estimate_imu_bias=bias)
+        cols = {c: prepare_run(anchors, ranges, imu, flow, c, cfg).kernel.cols for c in ("uwb", "uwb+imu")}
+        assert cols["uwb"].imu == cols["uwb+imu"].imu
+        assert len(cols["uwb"].imu) == (8 if bias else 4)

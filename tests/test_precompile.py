@@ -50,7 +50,7 @@ def test_warm_up_compiles_what_a_replay_uses():
     assert res["new"] == {}, res["new"]
 
 
-#: the split warm-up (a helper's generic step, the caller's range kernels) must reach the very
+#: the split warm-up (a helper's IMU/flow kernels, the caller's range kernels) must reach the very
 #: specialisations the event loop calls, or the loop compiles them again after the join
 SPLIT_PROBE = """
 import json
@@ -58,12 +58,12 @@ from forktrack.campaign import _load
 from forktrack.commands.campaign import PAPER_CONFIGS
 from forktrack.estimation import step
 from forktrack.locator_config import locator_config_for
-from forktrack.precompile import compile_generic_step, compile_locator, compile_range_steps
+from forktrack.precompile import compile_locator, compile_model_steps, compile_range_steps
 
-KERNELS = ("event_step", "range_event", "robust_range_event")
+KERNELS = ("column_event", "robust_range_event", "event_step")
 configs = PAPER_CONFIGS + ("uwb+imu+nlos",)
 cfg = locator_config_for(_load("scenario-b").scenario)
-compile_generic_step(cfg)
+compile_model_steps(configs, cfg)
 compile_range_steps(configs, cfg)
 before = {k: set(map(str, getattr(step, k).signatures)) for k in KERNELS}
 compile_locator(configs, cfg)  # the loop as a run calls it (the probe above: as a replay does)
@@ -80,9 +80,11 @@ def test_split_warm_up_compiles_the_loops_own_specialisations(tmp_path):
     probe = [sys.executable, "-c", SPLIT_PROBE]
     out = subprocess.run(probe, capture_output=True, text=True, check=True, env=env)
     res = json.loads(out.stdout.strip().splitlines()[-1])
-    assert res["event_step"] == [1, []]  # one generic step, the one the loop calls
-    assert res["range_event"][0] >= 1 and res["range_event"][1] == []
+    # the ranges' column kernel and the IMU's and flow's (one, when their column tuples have the
+    # same length, as in scenario B), the ones the loop calls
+    assert res["column_event"][0] >= 2 and res["column_event"][1] == []
     assert res["robust_range_event"][0] >= 1 and res["robust_range_event"][1] == []
+    assert res["event_step"] == [0, []]  # the paper's sensors all have column kernels
 
 
 def test_synthetic_streams_locate_the_resting_tag():

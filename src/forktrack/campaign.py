@@ -407,12 +407,12 @@ def _execute(tasks: list[tuple], workers: int, progress: Callable[[int, int], No
     # The first replay runs here, before the workers fork: it compiles every numba kernel of the
     # replay (or loads it from numba's cache) once, and the forked workers inherit them instead of
     # each compiling (cold) or loading (warm) the same kernels again. Meanwhile a helper compiles
-    # the locator's generic step on the other core, and this process compiles the range kernels
-    # before it simulates (forktrack.precompile).
+    # the locator's IMU and flow kernels and then its event loop on the other core, while this
+    # process compiles the range kernels and simulates (forktrack.precompile).
     scenario, run_index, seed, configs, bias_correction, keep = tasks[0]
     cfg = locator_config_for(_load(scenario).scenario)
     helper = start_locator_compile(configs, cfg)
-    compile_range_share(configs, cfg)
+    compile_range_share(configs, cfg, helper)
     run = simulate_replay(scenario, run_index, seed)
     join_locator_compile(helper)
     yield evaluate_replay(scenario, run_index, run, configs, bias_correction, keep)

@@ -1,45 +1,44 @@
-"""Compile the locator's numba kernels in helper processes, beside the simulation's.
+"""Compile the locator's numba kernels on both cores, beside the simulation's.
 
 On an empty numba cache the first replay of a campaign compiles two independent sets of kernels:
 the simulation's (vehicle, link tracer) and the locator's (the filter core: event loop, IEKF,
 measurement models). Compiled one after the other they take the sum of their compile times; on
-two cores they can take the larger one. :func:`start_locator_compile` forks helpers that run
-the campaign's configurations on :func:`synthetic_streams` — a few seconds of a tag at rest
-among four anchors, with IMU and flow — so that numba compiles the locator's kernels *and saves
-them to its cache*, while the caller simulates; after :func:`join_locator_compile` the caller's
-own locator calls load those kernels from the cache instead of compiling them. The kernels depend
-on the argument types only (dtypes, dimensions, layouts), never on the values, and the synthetic
-streams go through the same :func:`~forktrack.estimation.locator.prepare_run` code as a
-simulated run's, so they reach the same specialisations (``tests/test_precompile.py`` checks
-this).
+two cores they can take the larger one. The warm-up runs the campaign's configurations on
+:func:`synthetic_streams` — a few seconds of a tag at rest among four anchors, with IMU and
+flow — so that numba compiles the locator's kernels *and saves them to its cache*; after
+:func:`join_locator_compile` the caller's own locator calls load those kernels from the cache
+instead of compiling them. The kernels depend on the argument types only (dtypes, dimensions,
+layouts), never on the values, and the synthetic streams go through the same
+:func:`~forktrack.estimation.locator.prepare_run` code as a simulated run's, so they reach the
+same specialisations (``tests/test_precompile.py`` checks this).
 
-The locator's compile splits in two independent halves, compiled at once on two cores:
+The locator's compile is split over the two cores:
 
-- **the generic step**, in a forked helper (:func:`start_locator_compile` →
-  :func:`compile_generic_step`): the generic IEKF of every model but the range's (IMU, flow,
-  odometry), through :func:`~forktrack.estimation.step.generic_event` — about half the locator's
-  compile;
-- **the range kernels**, in the caller (:func:`compile_range_share` →
-  :func:`compile_range_steps`): the range model's IEKF and, for robust configurations, the robust
-  update, for each column set the configurations use, and the flow screen; the caller then
-  simulates its first replay.
+- **the helper** (forked by :func:`start_locator_compile`) compiles the IMU's and the flow's
+  column kernels (:func:`compile_model_steps`; the generic event step too if a configuration
+  has a sensor without a column kernel), then waits for the caller's range kernels to be in the
+  cache and compiles the event loop itself (:func:`compile_locator`, whose callees it now only
+  loads);
+- **the caller** (:func:`compile_range_share` → :func:`compile_range_steps`) compiles the range
+  model's column kernel and, for robust configurations, the robust update, for each column set
+  the configurations use, and the flow screen; it then simulates its first replay.
 
-After :func:`join_locator_compile` the caller's first locator run compiles only the event loop
-itself (its callees are in memory or in the cache). The loop cannot be compiled before its
-callees — numba compiles a caller's callees while it types the caller — so it is not split
-further. The whole warm-up, :func:`compile_locator`, runs every configuration in one process
-(tests, and callers without a second core to use).
+After :func:`join_locator_compile` the caller's first locator run loads every kernel from the
+cache. The loop cannot be compiled before its callees (numba compiles a caller's callees while it
+types the caller), hence the order. :func:`compile_locator` alone is the whole warm-up in one
+process (tests, and callers without a second core to use).
 
-Nothing here changes a result: the helpers' output is discarded. Where they cannot help (no
+Nothing here changes a result: the warm-up's output is discarded. Where it cannot help (no
 ``fork`` start method, no writable numba cache) the caller simply compiles as before; a failure in
-a helper is silent for the same reason. With a warm cache the helpers only load the kernels
-(well under a second, in parallel with the caller's own loading).
+the warm-up is silent for the same reason. With a warm cache it only loads the kernels (well
+under a second, in parallel with the caller's own loading).
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 from collections.abc import Iterable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -161,48 +160,70 @@ def compile_range_steps(configs: Iterable[str], cfg: LocatorConfig | None = None
         consts = k.consts[int(ObsKind.RANGE)]
         out = (buf.xo, buf.Po, buf.nu, buf.rw)
         if k.rp is None:
-            column_event(st.x, st.P, st.t, t, s, m, (tab.y, tab.var, tab.aux), consts, k.cols.range, None, -1,
-                         k.fs, out)  # fmt: skip
+            column_event(st.x, st.P, st.t, t, s, m, (tab.y, tab.var, tab.aux), consts, k.cols.range, None,
+                         k.cols.range_angle, k.fs, out)  # fmt: skip
         else:
             robust_range_event(st.x, st.P, st.t, t, s, m, tab, consts, k.cols.range, k.fs, k.rp,
                                st.bad_streak, out, buf.scratch)  # fmt: skip
 
 
-def _models_quietly(configs: tuple[str, ...], cfg: LocatorConfig | None) -> None:
+@dataclass(frozen=True)
+class WarmUp:
+    """The forked warm-up helper and the event the caller sets when its own share is compiled."""
+
+    process: object  #: multiprocessing.Process
+    range_done: object  #: multiprocessing.Event
+
+
+def _helper(configs: tuple[str, ...], cfg: LocatorConfig | None, range_done, timeout_s: float) -> None:
     try:
         compile_model_steps(configs, cfg)
+        # the loop loads its callees from the cache only once the caller's range kernels are in it
+        range_done.wait(timeout_s)
+        compile_locator(configs, cfg)
     except Exception:  # a warm-up only: the caller compiles whatever this missed
         pass
 
 
-def start_locator_compile(configs: Iterable[str], cfg: LocatorConfig | None = None):
-    """Fork the helper that compiles the IMU's and flow's kernels (:func:`compile_model_steps`);
-    returns it, or None where the platform has no ``fork`` start method (nothing to gain from a spawned
-    helper: it would import everything again)."""
+def start_locator_compile(configs: Iterable[str], cfg: LocatorConfig | None = None,
+                          timeout_s: float = 900.0) -> WarmUp | None:  # fmt: skip
+    """Fork the helper (module docstring): the IMU's and flow's kernels
+    (:func:`compile_model_steps`), then — once the caller's :func:`compile_range_share` is done —
+    the event loop itself (:func:`compile_locator`). Returns it, or None where the platform has
+    no ``fork`` start method (nothing to gain from a spawned helper: it would import everything
+    again)."""
     if "fork" not in mp.get_all_start_methods():
         return None
     registry.model_table()  # built once here (~0.5 s: numba compiles a typed-list append per model)
-    helper = mp.get_context("fork").Process(target=_models_quietly, args=(tuple(configs), cfg), daemon=True)
-    helper.start()
-    return helper
+    ctx = mp.get_context("fork")
+    range_done = ctx.Event()
+    process = ctx.Process(target=_helper, args=(tuple(configs), cfg, range_done, timeout_s), daemon=True)
+    process.start()
+    return WarmUp(process, range_done)
 
 
-def compile_range_share(configs: Iterable[str], cfg: LocatorConfig | None = None) -> None:
-    """The caller's share of the warm-up, while the helper compiles the generic step:
-    :func:`compile_range_steps`, silently (a failure here only leaves the kernels to compile
-    when the locator first runs)."""
+def compile_range_share(configs: Iterable[str], cfg: LocatorConfig | None = None,
+                        warm_up: WarmUp | None = None) -> None:  # fmt: skip
+    """The caller's share of the warm-up, while the helper compiles the IMU's and flow's kernels:
+    :func:`compile_range_steps`, silently (a failure here only leaves the kernels to compile when
+    the locator first runs); then tells ``warm_up``'s helper that they are in the cache."""
     try:
         compile_range_steps(configs, cfg)
     except Exception:
         pass
+    finally:
+        if warm_up is not None:
+            warm_up.range_done.set()
 
 
 def join_locator_compile(helper, timeout_s: float = 900.0) -> None:
-    """Wait for the helper of :func:`start_locator_compile` (None: nothing to wait for); one
-    still running after ``timeout_s`` (a hung fork) is terminated: the caller compiles itself."""
+    """Wait for the helper of :func:`start_locator_compile` (a :class:`WarmUp`, a process, or
+    None: nothing to wait for); one still running after ``timeout_s`` (a hung fork) is
+    terminated: the caller compiles itself."""
     if helper is None:
         return
-    helper.join(timeout_s)
-    if helper.is_alive():
-        helper.terminate()
-        helper.join()
+    process = helper.process if isinstance(helper, WarmUp) else helper
+    process.join(timeout_s)
+    if process.is_alive():
+        process.terminate()
+        process.join()

@@ -262,7 +262,9 @@ def prepare_run(
     use_cls = strategy is not None and strategy.classifier and evidence is not None
     rp = robust_params(strategy, cfg.robust, use_cls)
     max_m = int(max(4, np.max(ev.count, initial=0)))
-    cols = kernel_columns(consts, x0.shape[0], sensors)
+    # a run without the IMU: the IMU columns its configuration would have (one compiled loop)
+    imu_n = layout.n if "imu" in sensors else StateLayout(layout.range_bias, bool(cfg.estimate_imu_bias)).n
+    cols = kernel_columns(consts, x0.shape[0], imu_n)
     buf = make_step_buffers(max_m, tab.aux.shape[1], x0.shape[0])
     table = registry.model_table()
     # the generic step only for a sensor without a column kernel (else the loop compiles without it)

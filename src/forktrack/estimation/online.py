@@ -223,7 +223,7 @@ class OnlineLocator:
         )
         code = registry.model_code(registry.sensor(name).model)
         rp = robust_params(self.strategy, self.cfg.robust, p_soft is not None)
-        cols = kernel_columns(self._consts, self._st.x.shape[0], self.sensors)
+        cols = kernel_columns(self._consts, self._st.x.shape[0])
         table, fs, st, buf = registry.model_table(), self._fs, self._st, self._buf
         res = single_event_step(table, self._consts, code, float(t), 0, m, tab, fs, st, rp, buf, cols)
         if name == "uwb":

@@ -8,18 +8,23 @@ table (:class:`MeasTable`: per scalar component y, variance, aux row, NLOS evide
 range diagnostics it receives). Every event first predicts (x, P) to t (x⁻ = F x,
 P⁻ = F P Fᵀ + Q; nothing for dt ≤ 0), then updates by its model:
 
-- ranges (the locator's most frequent event): :func:`range_event` — the range model's own IEKF
-  (:func:`~forktrack.estimation.range_update.range_iekf`) — or, under a robust strategy,
+- ranges (the locator's most frequent event): :func:`column_event` with the range model's rows —
+  the IEKF on the columns the ranges observe
+  (:func:`~forktrack.estimation.range_update.column_iekf`) — or, under a robust strategy,
   :func:`robust_range_event` (:func:`~forktrack.estimation.robust.robust_range_update`, with the
-  lost-track monitor kept in :class:`FilterState` ``bad_streak``). Both take the range model's
-  state columns as a tuple (``range_cols``, whose length selects the compiled specialisation);
-- any other model: :func:`event_step`, which resolves the model from the registry table (compiled
-  function, compact H columns, angle components) with its sensor's constants and runs the generic
-  IEKF (:func:`~forktrack.estimation.iekf.iekf_kernel`).
+  lost-track monitor kept in :class:`FilterState` ``bad_streak``);
+- IMU and flow rows: :func:`column_event` with the model's own evaluate function (from the
+  registry table) on its columns — the same IEKF, specialised to the model's column count;
+- any other model (odometry, a model registered from outside): :func:`event_step`, which
+  resolves the model from the registry table (compiled function, compact H columns, angle
+  components) with its sensor's constants and runs the generic IEKF
+  (:func:`~forktrack.estimation.iekf.iekf_kernel`). A run whose sensors all have column
+  kernels passes ``generic=None`` and its loop compiles without this step.
 
-:func:`run_events` and :func:`single_event_step` dispatch the same way. The range branches are
-called with the few arrays they use, not with the step's records: passing the buffer record
-(~40 arrays) to a compiled call costs more than a range update.
+The column sets are tuples (:class:`Columns`, :func:`kernel_columns`) whose lengths select the
+compiled specialisations. :func:`run_events` and :func:`single_event_step` dispatch the same way.
+The column kernels are called with the few arrays they use, not with the step's records: passing
+the buffer record (~40 arrays) to a compiled call costs more than a range update.
 
 Records: :class:`FilterSettings` (process noise densities q_lin [m²/s⁵], q_ang [rad²/s³], q_bias
 [m²/s] of the range offset, the IEKF stop rule), :class:`FilterState` (x (n,), P (n, n), n = 8, or
@@ -51,7 +56,7 @@ from forktrack.estimation.linalg import copy_matrix, copy_vector
 from forktrack.estimation.models.builtin import ObsKind
 from forktrack.estimation.models.flow import FLOW_MODEL
 from forktrack.estimation.models.imu import IMU_MODEL
-from forktrack.estimation.motion import IMU_BIAS_STATES, N_STATE, RANGE_BIAS, predict_inplace
+from forktrack.estimation.motion import RANGE_BIAS, predict_inplace
 from forktrack.estimation.range_update import STRIDE, column_iekf, make_range_scratch, range_columns
 from forktrack.estimation.robust import DOWNWEIGHT_LEVEL, ST_USED, make_scratch, robust_range_update
 
@@ -89,26 +94,28 @@ FilterState = namedtuple("FilterState", "x P t bad_streak")
 Track = namedtuple("Track", "state cov t code it conv nis rej down P_full infl")
 StepBuffers = namedtuple("StepBuffers", "work scratch xo Po nu rw mh mH")
 #: the compile-time column sets of the models with a column kernel (range_update.column_iekf):
-#: the range model's, the IMU's and the flow's state columns (tuples), and the IMU's and the
-#: flow's angle component (−1: none)
-Columns = namedtuple("Columns", "range imu flow imu_angle flow_angle")
+#: the range model's, the IMU's and the flow's state columns (tuples), and each one's angle
+#: component (−1: none; run-time integers, so that every call site types them alike)
+Columns = namedtuple("Columns", "range imu flow range_angle imu_angle flow_angle")
 
 
 #: model codes with a column kernel (the rest go through the generic step)
 COLUMN_CODES = (RANGE_CODE, IMU_CODE, FLOW_CODE)
 
 
-def kernel_columns(consts: np.ndarray, n: int, sensors) -> Columns:
+def kernel_columns(consts: np.ndarray, n: int, imu_n: int | None = None) -> Columns:
     """The :class:`Columns` of a run with the models' constants ``consts`` (rows by model code) and
     a state of length ``n``: the range model's (:func:`~.range_update.range_columns`), and the
-    IMU's and flow's columns that exist in the state. A run without the IMU gets the IMU columns
-    of a state with the IMU-bias block, so that it shares the compiled loop (the tuples' lengths
-    select it) with the runs that have one; the branch never runs."""
-    n_imu = n if "imu" in sensors else N_STATE + IMU_BIAS_STATES
+    IMU's and flow's columns that exist in the state — the IMU's in a state of length ``imu_n``
+    (default n): a run without the IMU passes the length its configuration gives a run with
+    one, so that both share the compiled loop (the tuples' lengths select it; the branch never
+    runs)."""
+    imu_n = n if imu_n is None else imu_n
     return Columns(
         range_columns(consts[RANGE_CODE], n),
-        tuple(c for c in IMU_MODEL.cols if c < n_imu),
+        tuple(c for c in IMU_MODEL.cols if c < imu_n),
         tuple(c for c in FLOW_MODEL.cols if c < n),
+        -1,
         IMU_MODEL.angles[0] if IMU_MODEL.angles else -1,
         FLOW_MODEL.angles[0] if FLOW_MODEL.angles else -1,
     )
@@ -247,7 +254,7 @@ def run_events(table, consts, ev, tab, fs, st, rp, track, buf, cols, generic):
         if c == RANGE_CODE:
             if rp is None:
                 it, conv, nis = column_event(
-                    x, P, t_now, t_ev, s, m, meas, range_consts, cols.range, None, -1, fs, out
+                    x, P, t_now, t_ev, s, m, meas, range_consts, cols.range, None, cols.range_angle, fs, out
                 )
             else:
                 it, conv, nis, nrej, ndown, infl = robust_range_event(
@@ -295,7 +302,7 @@ def single_event_step(table, consts, code, t_ev, s, m, tab, fs, st, rp, buf, col
     if code == RANGE_CODE:
         if rp is None:
             it, conv, nis = column_event(
-                st.x, st.P, st.t, t_ev, s, m, meas, consts[code], cols.range, None, -1, fs, out
+                st.x, st.P, st.t, t_ev, s, m, meas, consts[code], cols.range, None, cols.range_angle, fs, out
             )
             return it, conv, nis, 0, 0
         res = robust_range_event(st.x, st.P, st.t, t_ev, s, m, tab, consts[code], cols.range, fs, rp,
