@@ -107,3 +107,14 @@ def test_a_hung_helper_is_terminated():
     assert not helper.is_alive()
     assert time.perf_counter() - t0 < 10.0
     join_locator_compile(None)  # no helper (no fork start method): nothing to wait for
+
+
+def test_warm_up_skips_configurations_the_synthetic_streams_cannot_run():
+    """The synthetic problem has no odometry stream: an odometry configuration is left to compile
+    when it first runs, and the others in the same list are still warmed up."""
+    from forktrack.precompile import compile_locator, compile_model_steps, compile_range_steps
+
+    configs = ["uwb+odom", "uwb+imu+odom+nlos", "uwb"]
+    compile_locator(configs)
+    compile_model_steps(configs)
+    compile_range_steps(configs)

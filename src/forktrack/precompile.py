@@ -15,8 +15,7 @@ same specialisations (``tests/test_precompile.py`` checks this).
 The locator's compile is split over the two cores:
 
 - **the helper** (forked by :func:`start_locator_compile`) compiles the IMU's and the flow's
-  column kernels (:func:`compile_model_steps`; the generic event step too if a configuration
-  has a sensor without a column kernel), then waits for the caller's range kernels to be in the
+  column kernels (:func:`compile_model_steps`), then waits for the caller's range kernels to be in the
   cache and compiles the event loop itself (:func:`compile_locator`, whose callees it now only
   loads);
 - **the caller** (:func:`compile_range_share` → :func:`compile_range_steps`) compiles the range
@@ -46,11 +45,13 @@ from .estimation import LinkEvidence, LocatorConfig, ObsKind, parse_config, run_
 from .estimation.locator import PreparedRun, prepare_run
 from .estimation.models import registry
 from .estimation.smoother import smooth
-from .estimation.step import FLOW_CODE, IMU_CODE, column_event, generic_event, model_event, robust_range_event
+from .estimation.step import FLOW_CODE, IMU_CODE, column_event, model_event, robust_range_event
 from .streams import Anchors, FlowStream, ImuStream, RangeStream
 
 #: suffix of a smoothed configuration (as :func:`forktrack.campaign.split_smooth`)
 SMOOTH_SUFFIX = "+smooth"
+#: the sensors whose streams synthetic_streams has
+SYNTHETIC_SENSORS = frozenset({"uwb", "imu", "flow"})
 #: synthetic problem: square hall side [m], anchor and tag heights [m], duration [s]
 SIDE_M, ANCHOR_Z_M, TAG_Z_M, DURATION_S = 10.0, 2.5, 1.5, 3.0
 
@@ -83,13 +84,16 @@ def synthetic_streams() -> tuple[Anchors, RangeStream, ImuStream, FlowStream]:
 
 def _runs(configs: Iterable[str], cfg: LocatorConfig | None):
     """(configuration without ``+smooth``, smoothed?, evidence or None) of each distinct
-    configuration, on :func:`synthetic_streams`."""
+    configuration that :func:`synthetic_streams` can run (its sensors among ``uwb``, ``imu``,
+    ``flow``: the streams it has; any other configuration compiles when it first runs)."""
     zeros = np.zeros(len(synthetic_streams()[1]))
     evidence = LinkEvidence(zeros, zeros)  # what the classifier configurations receive
     for config in dict.fromkeys(configs):
         smoothed = config.endswith(SMOOTH_SUFFIX)
         name = config[: -len(SMOOTH_SUFFIX)] if smoothed else config
-        strategy = parse_config(name)[1]
+        sensors, strategy = parse_config(name)
+        if not set(sensors) <= SYNTHETIC_SENSORS:
+            continue
         yield name, smoothed, evidence if strategy is not None and strategy.classifier else None
 
 
@@ -119,8 +123,7 @@ def _first_event(run: PreparedRun, range_event_wanted: bool) -> int:
 
 def compile_model_steps(configs: Iterable[str], cfg: LocatorConfig | None = None) -> None:
     """Compile (or load) the IMU's and the flow's column kernels (:func:`~.step.model_event`) of
-    every configuration that has them, by one event of each on its synthetic run, and the
-    generic event step for a configuration with a model that has no column kernel."""
+    every configuration that has them, by one event of each on its synthetic run."""
     done: set = set()
     for name, smoothed, evidence in _runs(configs, cfg):
         k = _prepared(name, cfg, evidence, smoothed).kernel
@@ -134,18 +137,6 @@ def compile_model_steps(configs: Iterable[str], cfg: LocatorConfig | None = None
                 model_event(k.table, k.consts, ev.code[e], st.x, st.P, st.t, ev.t[e], ev.start[e],
                             ev.count[e], meas, kcols, angle, k.fs, out, buf.mh, buf.mH)  # fmt: skip
                 done.add((code, len(kcols)))
-        if k.generic is not None and "generic" not in done:
-            compile_generic_step(k)
-            done.add("generic")
-
-
-def compile_generic_step(k) -> None:
-    """Compile (or load) the generic event step with the types the event loop gives it, by the
-    first event of the prepared run ``k`` (:class:`~.locator.KernelArgs`) that is not a range."""
-    e = int(np.flatnonzero(k.ev.code != int(ObsKind.RANGE))[0])
-    ev = k.ev
-    generic_event(k.generic, k.consts, ev.code[e], ev.t[e], ev.start[e], ev.count[e], k.tab, k.fs, k.st,
-                  k.buf)  # fmt: skip
 
 
 def compile_range_steps(configs: Iterable[str], cfg: LocatorConfig | None = None) -> None:

@@ -332,7 +332,5 @@ def model_event(table, consts, code, x, P, t_now, t_ev, s, m, meas, cols, angle,
 @njit(cache=True, error_model="numpy")
 def generic_event(table, consts, code, t_ev, s, m, tab, fs, st, buf):
     """:func:`event_step` with the model functions taken from ``table`` here: the generic step
-    from Python, with the argument types :func:`run_events` gives it (so that compiling this
-    compiles the loop's own specialisation of the step: forktrack.precompile compiles it in a
-    helper process beside the range kernels)."""
+    for one event (the online locator's, through :func:`single_event_step`)."""
     return event_step(table, model_functions(table), consts, code, t_ev, s, m, tab, fs, st, buf)
