@@ -139,6 +139,17 @@ def make_step_buffers(max_m, aux_width, n):
 
 
 @njit(cache=True, error_model="numpy")
+def predict_to(x, P, t_now, t_ev, fs):
+    """Every event's first half: (x, P) predicted in place to ``t_ev`` with ``fs``'s process
+    noise (motion.predict_inplace) and the filter's time ``t_now`` (1,) advanced; nothing for
+    t_ev ≤ t_now (an event at the current stamp, or a late one)."""
+    dt = t_ev - t_now[0]
+    if dt > 0.0:
+        predict_inplace(x, P, dt, fs.q_lin, fs.q_ang, fs.q_bias)
+        t_now[0] = t_ev
+
+
+@njit(cache=True, error_model="numpy")
 def column_event(x, P, t_now, t_ev, s, m, meas, consts, cols, ext, angle, fs, out):
     """An event on a compile-time column set: predict (x, P) to ``t_ev`` (``t_now`` (1,)
     advanced), then :func:`~forktrack.estimation.range_update.column_iekf` on the columns
@@ -148,10 +159,7 @@ def column_event(x, P, t_now, t_ev, s, m, meas, consts, cols, ext, angle, fs, ou
     model's (the IMU's and the flow's in the loop), ``angle`` its angle component (−1: none).
     Returns ``(iterations, converged, nis)``. Its arguments are the few arrays it uses (passing
     the step's whole buffer record, ~40 arrays, to a call costs more than a range update)."""
-    dt = t_ev - t_now[0]
-    if dt > 0.0:
-        predict_inplace(x, P, dt, fs.q_lin, fs.q_ang, fs.q_bias)
-        t_now[0] = t_ev
+    predict_to(x, P, t_now, t_ev, fs)
     y, var, aux = meas
     xo, Po, nu, rw = out
     it, conv, nis = column_iekf(
@@ -170,10 +178,7 @@ def robust_range_event(x, P, t_now, t_ev, s, m, tab, consts, cols, fs, rp, bad_s
     ``bad_streak`` (1,) advanced: +1 when at least half the ranges fail the gate, else 0.
     Returns ``(iterations, converged, nis, rejected, downweighted, α)``, α the lost-track
     inflation of P⁻'s position variances (1: none)."""
-    dt = t_ev - t_now[0]
-    if dt > 0.0:
-        predict_inplace(x, P, dt, fs.q_lin, fs.q_ang, fs.q_bias)
-        t_now[0] = t_ev
+    predict_to(x, P, t_now, t_ev, fs)
     status, weight = tab.status, tab.weight
     xo, Po, nu, rw = out
     it, conv, nis, nbad, infl = robust_range_update(
@@ -203,10 +208,7 @@ def event_step(table, fns, consts, code, t_ev, s, m, tab, fs, st, buf):
 
     Returns ``(iterations, converged, nis)``."""
     x, P = st.x, st.P
-    dt = t_ev - st.t[0]
-    if dt > 0.0:
-        predict_inplace(x, P, dt, fs.q_lin, fs.q_ang, fs.q_bias)
-        st.t[0] = t_ev
+    predict_to(x, P, st.t, t_ev, fs)
     mdl = resolve_with(fns, table, code, consts[code], x.shape[0])
     meas = Measurement(tab.y[s : s + m], tab.var[s : s + m], tab.aux[s : s + m], m)
     it, conv, nis = iekf_kernel(mdl, x, P, meas, fs.iekf, buf.xo, buf.Po, buf.nu, buf.work)
