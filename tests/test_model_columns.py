@@ -1,4 +1,4 @@
-"""The IMU's and the flow's column kernels (estimation/step.model_event → range_update.column_iekf
+"""The IMU's and the flow's column kernels (estimation/step.model_event → column_update.column_iekf
 with the model's own evaluate function) against the generic kernel (estimation/iekf.py, the
 reference) on random problems: the same iterations and stop, posterior state, covariance and NIS
 to rounding, the innovation (angle residual wrapped) exactly — for every state layout the locator

@@ -1,4 +1,4 @@
-"""The range model's specialised IEKF update (estimation/range_update.py) against the generic
+"""The range model's specialised IEKF update (estimation/column_update.py) against the generic
 kernel (estimation/iekf.py, the reference) on random problems, and against hand-checkable cases:
 the same iterations, posterior state, covariance and NIS to rounding, for every column set the
 locator uses (x, y; with the lever arm's θ; with the range offset b; both), batches of 1 to 9
@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from forktrack.estimation.column_update import make_range_scratch, range_columns, range_iekf
 from forktrack.estimation.iekf import IekfSettings, Measurement, make_work, update_coded
 from forktrack.estimation.models import registry
 from forktrack.estimation.models.builtin import ObsKind
-from forktrack.estimation.range_update import make_range_scratch, range_columns, range_iekf
 
 RANGE = int(ObsKind.RANGE)
 
@@ -51,7 +51,7 @@ def generic(xp, P, y, var, anchors, consts, max_iter=50, tol=1e-4):
 
 
 def specialised(xp, P, y, var, anchors, consts, max_iter=50, tol=1e-4, start=0):
-    """range_update on rows start … start+m−1 of padded tables (the locator's indexing)."""
+    """range_iekf on rows start … start+m−1 of padded tables (the locator's indexing)."""
     n, m = xp.shape[0], y.shape[0]
     pad = lambda a, v: np.concatenate([np.full((start, *a.shape[1:]), v), a])  # noqa: E731
     x_out, P_out, nu = np.zeros(n), np.zeros((n, n)), np.zeros(m)

@@ -24,9 +24,9 @@ from forktrack.estimation import (
     run_locator,
 )
 from forktrack.estimation import observations as obs
+from forktrack.estimation.column_update import STRIDE, make_range_scratch, range_columns, range_iekf
 from forktrack.estimation.iekf import IekfSettings
 from forktrack.estimation.range_robust import deletion_outlier, irls_rho2, irls_weight, range_irls
-from forktrack.estimation.range_update import STRIDE, make_range_scratch, range_columns, range_iekf
 from forktrack.estimation.robust import RobustParams, make_scratch, robust_range_update
 from forktrack.streams import Anchors, RangeStream
 

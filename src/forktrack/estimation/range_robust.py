@@ -1,7 +1,7 @@
 """The robust blocks' numerics on the range model (estimation/robust.py says what each block does):
 IRLS weights and losses, the χ² gate's innovation variances, the leave-one-out deletion statistic
 and the IRLS IEKF update, on the range model's columns as
-:mod:`forktrack.estimation.range_update` holds them (scratch vector ``w``: P_oo, the model's rows
+:mod:`forktrack.estimation.column_update` holds them (scratch vector ``w``: P_oo, the model's rows
 h and compact H, the information J, u and C's Cholesky factor).
 
 IRLS (Huber / Cauchy) inside the Gauss-Newton iterations: at every iterate each range's
@@ -22,8 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-from forktrack.estimation.motion import wrap_angle
-from forktrack.estimation.range_update import (
+from forktrack.estimation.column_update import (
     O_POO,
     O_Z,
     O_ZS,
@@ -40,6 +39,7 @@ from forktrack.estimation.range_update import (
     range_rows,
     range_state,
 )
+from forktrack.estimation.motion import wrap_angle
 
 IRLS_NONE, IRLS_HUBER, IRLS_CAUCHY = 0, 1, 2
 
@@ -132,7 +132,7 @@ def range_irls(xp, P, y, var, aux, m, consts, cols, settings, mode, kc, loo_thr,
     phase): if the largest deletion statistic exceeds it, the kernel stops there and returns that
     range as ``loo_out`` (the caller solves again without it; the other outputs are then not the
     update's), else ``loo_out`` = −1. IRLS_NONE with ``loo_thr`` ≤ 0 is exactly
-    :func:`~forktrack.estimation.range_update.range_iekf`. IRLS starts from the least-squares
+    :func:`~forktrack.estimation.column_update.range_iekf`. IRLS starts from the least-squares
     solution, so a prior far off does not make every range an outlier of the redescending Cauchy
     loss."""
     x_out, P_out, nu_out = out

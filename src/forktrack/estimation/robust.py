@@ -38,7 +38,7 @@ Diagnostics: every range row gets a status (:class:`RangeStatus`) and an effecti
 and down-weighted (weight < :data:`DOWNWEIGHT_LEVEL`).
 
 The base configurations (no strategy) run the plain range update
-(:func:`~forktrack.estimation.range_update.range_iekf`); both are called by the event step of
+(:func:`~forktrack.estimation.column_update.range_iekf`); both are called by the event step of
 :mod:`forktrack.estimation.step`. The numerics of the blocks (IRLS weights and losses, the gate's
 innovation variances, the deletion statistic, the IRLS IEKF) are in
 :mod:`forktrack.estimation.range_robust`; this module is the strategies and their orchestration.
@@ -54,6 +54,7 @@ import numpy as np
 from numba import njit
 
 from forktrack.errors import ForktrackError
+from forktrack.estimation.column_update import prior_rows
 from forktrack.estimation.linalg import copy_matrix, copy_vector
 from forktrack.estimation.models.builtin import ObsKind
 from forktrack.estimation.motion import inflate_position
@@ -64,7 +65,6 @@ from forktrack.estimation.range_robust import (
     range_irls,
     row_variance,
 )
-from forktrack.estimation.range_update import prior_rows
 
 #: a range whose effective weight is below this counts as down-weighted (IRLS, inflation).
 DOWNWEIGHT_LEVEL = 0.5

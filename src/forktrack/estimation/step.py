@@ -10,7 +10,7 @@ P⁻ = F P Fᵀ + Q; nothing for dt ≤ 0), then updates by its model:
 
 - ranges (the locator's most frequent event): :func:`column_event` with the range model's rows —
   the IEKF on the columns the ranges observe
-  (:func:`~forktrack.estimation.range_update.column_iekf`) — or, under a robust strategy,
+  (:func:`~forktrack.estimation.column_update.column_iekf`) — or, under a robust strategy,
   :func:`robust_range_event` (:func:`~forktrack.estimation.robust.robust_range_update`, with the
   lost-track monitor kept in :class:`FilterState` ``bad_streak``);
 - IMU and flow rows: :func:`column_event` with the model's own evaluate function (from the
@@ -44,6 +44,7 @@ import numpy as np
 from numba import njit
 from numba.core.errors import NumbaExperimentalFeatureWarning
 
+from forktrack.estimation.column_update import STRIDE, column_iekf, make_range_scratch, range_columns
 from forktrack.estimation.iekf import (
     IekfSettings,
     Measurement,
@@ -57,7 +58,6 @@ from forktrack.estimation.models.builtin import ObsKind
 from forktrack.estimation.models.flow import FLOW_MODEL
 from forktrack.estimation.models.imu import IMU_MODEL
 from forktrack.estimation.motion import RANGE_BIAS, predict_inplace
-from forktrack.estimation.range_update import STRIDE, column_iekf, make_range_scratch, range_columns
 from forktrack.estimation.robust import DOWNWEIGHT_LEVEL, ST_USED, make_scratch, robust_range_update
 
 __all__ = [
@@ -93,7 +93,7 @@ FilterSettings = namedtuple("FilterSettings", "q_lin q_ang q_bias iekf")
 FilterState = namedtuple("FilterState", "x P t bad_streak")
 Track = namedtuple("Track", "state cov t code it conv nis rej down P_full infl")
 StepBuffers = namedtuple("StepBuffers", "work scratch xo Po nu rw mh mH")
-#: the compile-time column sets of the models with a column kernel (range_update.column_iekf):
+#: the compile-time column sets of the models with a column kernel (column_update.column_iekf):
 #: the range model's, the IMU's and the flow's state columns (tuples), and each one's angle
 #: component (−1: none; run-time integers, so that every call site types them alike)
 Columns = namedtuple("Columns", "range imu flow range_angle imu_angle flow_angle")
@@ -105,7 +105,7 @@ COLUMN_CODES = (RANGE_CODE, IMU_CODE, FLOW_CODE)
 
 def kernel_columns(consts: np.ndarray, n: int, imu_n: int | None = None) -> Columns:
     """The :class:`Columns` of a run with the models' constants ``consts`` (rows by model code) and
-    a state of length ``n``: the range model's (:func:`~.range_update.range_columns`), and the
+    a state of length ``n``: the range model's (:func:`~.column_update.range_columns`), and the
     IMU's and flow's columns that exist in the state — the IMU's in a state of length ``imu_n``
     (default n): a run without the IMU passes the length its configuration gives a run with
     one, so that both share the compiled loop (the tuples' lengths select it; the branch never
@@ -152,7 +152,7 @@ def predict_to(x, P, t_now, t_ev, fs):
 @njit(cache=True, error_model="numpy")
 def column_event(x, P, t_now, t_ev, s, m, meas, consts, cols, ext, angle, fs, out):
     """An event on a compile-time column set: predict (x, P) to ``t_ev`` (``t_now`` (1,)
-    advanced), then :func:`~forktrack.estimation.range_update.column_iekf` on the columns
+    advanced), then :func:`~forktrack.estimation.column_update.column_iekf` on the columns
     ``cols`` over rows s … s+m−1 of ``meas`` = the measurement table's (y, var, aux), and
     (x, P) ← the posterior; ``out`` = (x_out, P_out, ν, scratch) of the step buffers. ``ext``
     None: the range model's rows (a plain range event); ``(evaluate, h, H)``: a registered

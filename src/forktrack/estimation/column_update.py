@@ -1,11 +1,16 @@
-"""The IEKF update of a batch of UWB ranges, specialised to the built-in range model.
+"""The IEKF update on a compile-time set of state columns: UWB ranges, the IMU and flow.
 
-The same update as the generic :func:`~forktrack.estimation.iekf.iekf_kernel` with the range
-model of :mod:`forktrack.estimation.models.range` — the same MAP cost Γ, Gauss-Newton steps in
-information coordinates z (x = x⁻ + P_xo z), line search, predicted-decrease stop rule, NIS at the
-prior and posterior ``P = P⁻ − P_xo N P_xoᵀ`` — written for the state columns o the ranges
-observe, a tuple of 2 to 4 (x, y; θ when the tag has a lever arm; b when the state has the range
-offset: :func:`range_columns`), with the model's rows computed in place.
+The same update as the generic :func:`~forktrack.estimation.iekf.iekf_kernel` — the same MAP cost
+Γ, Gauss-Newton steps in information coordinates z (x = x⁻ + P_xo z), line search,
+predicted-decrease stop rule, NIS at the prior and posterior ``P = P⁻ − P_xo N P_xoᵀ`` — written
+for the state columns o a model observes as a tuple whose length is a compile-time constant
+(:func:`column_iekf`). The model's rows (h and compact H) come from :func:`event_rows`:
+
+- **ranges**: :func:`range_rows`, the range model's equations (models/range.py) computed in
+  place, on 2 to 4 columns (x, y; θ when the tag has a lever arm; b when the state has the range
+  offset: :func:`range_columns`); :func:`range_iekf` is this update;
+- **a registered model** (the IMU's, the flow's): :func:`model_rows` calls the model's own
+  evaluate function, so its equations live in its model module only.
 
 The Gauss-Newton target ``z* = (I + J P_oo)⁻¹ (u + J P_oo z)`` (J = Hᵀ R⁻¹ H, u = Hᵀ R⁻¹ (y − h))
 is solved through the symmetric positive-definite ``C = P_oo + P_oo J P_oo = P_oo (I + J P_oo)``:
@@ -16,18 +21,18 @@ is solved through the symmetric positive-definite ``C = P_oo + P_oo J P_oo = P_o
 with a Cholesky factor of C (no pivoting: C is SPD whenever P_oo is; a failed factor means a
 corrupt prior, which is returned unchanged with 0 iterations, as the generic kernel does). The
 generic kernel's LU of I + J P_oo gives the same numbers to rounding
-(``tests/test_range_update.py`` compares both on random problems).
+(``tests/test_column_update.py`` compares both on random problems).
 
-Why a specialisation: this update runs once per UWB batch or single range — the locator's most
-frequent event. With the columns' count a compile-time constant (the tuple's length) every
+Why a specialisation: these updates run once per UWB batch or single range and once per IMU or
+flow row — the locator's events. With the columns' count a compile-time constant (the tuple's length) every
 small loop here has a constant trip count that LLVM unrolls into registers; the generic
 kernel's loops over a run-time column count, its model call through a function pointer and its
 work records cost about four times the arithmetic (benchmarks/README.md: 1.78 µs against 0.40 µs
-per 4-range update). The generic kernel stays the reference and serves every
-other model.
+per 4-range update; an IMU event of a scenario-B run, its prediction included, 2.7 against
+1.8 µs). The generic kernel stays the reference and serves every other model.
 
-Frames and units: world-frame metres, θ [rad]; ``aux`` rows (b_x, b_y, b_z) [m] are the anchors,
-``var`` [m²] the range variances.
+Frames and units: world-frame metres, θ [rad]; for ranges ``aux`` rows (b_x, b_y, b_z) [m] are the
+anchors and ``var`` [m²] the range variances; for a registered model its own aux rows and variances.
 """
 
 from __future__ import annotations
