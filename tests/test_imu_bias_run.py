@@ -38,7 +38,11 @@ YAW_DRIFT_REASON = (
     "tuning seeds 1–6 (RMS z b_ω / δψ): σ_r 0.0696 (range NIS matched) 1.93 / 4.27, σ_r 0.15 "
     "0.65 / 1.56, σ_r 0.3 0.45 / 0.36 — but σ_r 0.15 raises B's three-sensor MAE on those seeds "
     "from 0.038 to 0.047 m. "
-    "The fix is a model of the correlated range error (e.g. per-anchor offset states), not a noise level"
+    "The fix is a model of the correlated range error (e.g. per-anchor offset states), not a noise level. "
+    "The correlated error is the bias correction's inversion error (0.058–0.099 m RMS against the "
+    "sensor's white 0.021 m): corrected by the offset at the true distance instead, the same runs give "
+    "RMS z 0.77 / 0.40 over seeds 14–19 and δψ +0.96σ on seed 11 (benchmarks/range_error_oracle.py, "
+    "docs/tuning.md)"
 )
 
 
