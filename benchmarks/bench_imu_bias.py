@@ -15,6 +15,7 @@ import dataclasses
 import numpy as np
 
 from forktrack.campaign import correct_range_bias, evaluate_config, run_seed_sequence
+from forktrack.commands.noise_calibration import uniform_floor
 from forktrack.estimation.augmented import imu_bias_track
 from forktrack.estimation.locator import run_locator
 from forktrack.locator_config import locator_config_for
@@ -24,6 +25,7 @@ from forktrack.simulation import simulate_run
 VARIANTS = {"off": {}, "on": {"estimate_imu_bias": True},
             "on, σ_a 0.1": {"estimate_imu_bias": True, "imu_accel_sigma_mps2": 0.1}}  # fmt: skip
 CONFIGS = ("uwb+imu", "uwb+imu+flow", "uwb+imu+flow+nlos")
+GYRO_BIAS_RADPS = 0.005
 
 
 def campaign_table(seed: int, runs: int) -> None:
@@ -44,21 +46,29 @@ def campaign_table(seed: int, runs: int) -> None:
             print(f"{name:<12}{c:<20}" + "".join(f"{np.mean(errs[(v, c)]):>14.4f}" for v in VARIANTS))
 
 
-def bias_z(seed: int) -> np.ndarray:
-    loaded = load_scenario("scenario-b")
+def gyro_biased_run(seed: int):
+    """Replay 0 of scenario-b with a |0.005| rad/s gyro bias on a uniform floor (the run of
+    tests/test_imu_bias_run.py) and the locator configuration with the IMU-bias block."""
+    loaded = uniform_floor(load_scenario("scenario-b"))
     scn = loaded.scenario
-    imu = scn.sensors.imu.model_copy(update={"gyro_bias_mean_radps": 0.005})
-    flow = scn.sensors.flow.model_copy(update={"zones": []})
-    scn = scn.model_copy(update={"sensors": scn.sensors.model_copy(update={"imu": imu, "flow": flow})})
+    imu = scn.sensors.imu.model_copy(update={"gyro_bias_mean_radps": GYRO_BIAS_RADPS})
+    scn = scn.model_copy(update={"sensors": scn.sensors.model_copy(update={"imu": imu})})
     run = simulate_run(loaded.model_copy(update={"scenario": scn}), run_seed_sequence(seed, scn.name, 0))
-    cfg = dataclasses.replace(locator_config_for(scn), estimate_imu_bias=True)
+    return run, dataclasses.replace(locator_config_for(scn), estimate_imu_bias=True)
+
+
+def final_bias_z(run, est) -> np.ndarray:
+    """z = (estimate − drawn) / σ of the four bias states at the last row of ``est``."""
+    values, sigma = imu_bias_track(est)
+    k = int(np.searchsorted(run.imu.t_s, est.t_s[-1], side="right")) - 1
+    return (values[-1] - run.imu_bias.filter_states(k)) / sigma[-1]
+
+
+def bias_z(seed: int) -> np.ndarray:
+    run, cfg = gyro_biased_run(seed)
     est = run_locator(run.anchors, correct_range_bias(run.ranges, run.profile), run.imu, run.flow,
                       "uwb+imu+flow", cfg, keep_covariance=True)  # fmt: skip
-    values, sigma = imu_bias_track(est)
-    b, k = run.imu_bias, int(np.searchsorted(run.imu.t_s, est.t_s[-1], side="right")) - 1
-    drawn = [b.accel_mps2[0] + b.accel_dynamic_mps2[k, 0], b.accel_mps2[1] + b.accel_dynamic_mps2[k, 1],
-             b.gyro_radps[2] + b.gyro_dynamic_radps[k, 2], b.yaw_error_rad[k]]  # fmt: skip
-    return (values[-1] - np.array(drawn)) / sigma[-1]
+    return final_bias_z(run, est)
 
 
 def main() -> None:

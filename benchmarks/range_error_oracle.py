@@ -26,27 +26,13 @@ import dataclasses
 
 import numpy as np
 
-from forktrack.campaign import correct_range_bias, run_seed_sequence
+from bench_imu_bias import final_bias_z, gyro_biased_run  # the same runs (this directory)
+from forktrack.campaign import correct_range_bias
 from forktrack.channel import apparent_distance
-from forktrack.estimation.augmented import imu_bias_track
 from forktrack.estimation.locator import run_locator
-from forktrack.locator_config import locator_config_for
-from forktrack.scenario import load_scenario
-from forktrack.simulation import simulate_run
 from forktrack.streams import LinkClass
 
-GYRO_BIAS_RADPS = 0.005
 CONFIG = "uwb+imu+flow"
-
-
-def simulated(seed: int):
-    loaded = load_scenario("scenario-b")
-    scn = loaded.scenario
-    imu = scn.sensors.imu.model_copy(update={"gyro_bias_mean_radps": GYRO_BIAS_RADPS})
-    flow = scn.sensors.flow.model_copy(update={"zones": []})
-    scn = scn.model_copy(update={"sensors": scn.sensors.model_copy(update={"imu": imu, "flow": flow})})
-    run = simulate_run(loaded.model_copy(update={"scenario": scn}), run_seed_sequence(seed, scn.name, 0))
-    return run, dataclasses.replace(locator_config_for(scn), estimate_imu_bias=True)
 
 
 def true_distances(run) -> tuple[np.ndarray, np.ndarray]:
@@ -78,15 +64,6 @@ def estimated_distances(run, est, rows, tag_z_m: float) -> np.ndarray:
     return np.linalg.norm(p - run.anchors.positions()[rows], axis=1)
 
 
-def final_z(run, est) -> np.ndarray:
-    values, sigma = imu_bias_track(est)
-    b = run.imu_bias
-    k = int(np.searchsorted(run.imu.t_s, est.t_s[-1], side="right")) - 1
-    accel = b.accel_mps2[:2] + b.accel_dynamic_mps2[k, :2]
-    drawn = np.array([accel[0], accel[1], b.gyro_radps[2] + b.gyro_dynamic_radps[k, 2], b.yaw_error_rad[k]])
-    return (values[-1] - drawn) / sigma[-1]
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", default="11,14,15,16,17,18,19")
@@ -98,7 +75,7 @@ def main() -> None:
         return dataclasses.replace(run.ranges, range_m=run.ranges.range_m - offset)
 
     for seed in seeds:
-        run, cfg = simulated(seed)
+        run, cfg = gyro_biased_run(seed)
         rows, d = true_distances(run)
         shipped = correct_range_bias(run.ranges, run.profile)
         est = located(run, shipped, cfg)
@@ -109,7 +86,7 @@ def main() -> None:
         )
         for name, rng, e_run in variants:
             e = rng.range_m - d
-            z[name][seed] = final_z(run, e_run if e_run is not None else located(run, rng, cfg))
+            z[name][seed] = final_bias_z(run, e_run if e_run is not None else located(run, rng, cfg))
             lags = " ".join(f"{r:+.2f}" for r in lag1(e, rows))
             zs = " ".join(f"{v:+.2f}" for v in z[name][seed])
             print(f"seed {seed:2d} {name:7s}: range error RMS {np.sqrt(np.mean(e**2)):.3f} m, "

@@ -62,14 +62,7 @@ def biased_run(seed: int):
 
 def drawn_biases(run, t_s: float) -> np.ndarray:
     """(b_ax, b_ay, b_ω, δψ) the simulator drew, at the last IMU sample at or before ``t_s``."""
-    b = run.imu_bias
-    k = int(np.searchsorted(run.imu.t_s, t_s, side="right")) - 1
-    return np.array([
-        b.accel_mps2[0] + b.accel_dynamic_mps2[k, 0],
-        b.accel_mps2[1] + b.accel_dynamic_mps2[k, 1],
-        b.gyro_radps[2] + b.gyro_dynamic_radps[k, 2],
-        b.yaw_error_rad[k],
-    ])  # fmt: skip
+    return run.imu_bias.filter_states(int(np.searchsorted(run.imu.t_s, t_s, side="right")) - 1)
 
 
 def final_z(seed: int) -> np.ndarray:

@@ -70,6 +70,17 @@ class ImuBias:
     yaw_offset_rad: float = 0.0
     yaw_error_rad: np.ndarray | None = None
 
+    def filter_states(self, k: int) -> np.ndarray:
+        """The values the locator's IMU-bias block estimates, at IMU sample ``k``, in its order
+        (estimation.motion.IMU_BIAS_*): b_ax, b_ay [m/s²] (constant + dynamic, body x and y),
+        b_ω [rad/s] (gyro z, constant + dynamic), δψ = ψ − θ [rad]."""
+        return np.array([
+            self.accel_mps2[0] + self.accel_dynamic_mps2[k, 0],
+            self.accel_mps2[1] + self.accel_dynamic_mps2[k, 1],
+            self.gyro_radps[2] + self.gyro_dynamic_radps[k, 2],
+            self.yaw_error_rad[k],
+        ])  # fmt: skip
+
 
 def draw_gazebo_bias(mean: float, sigma: float, rng: np.random.Generator, n_axes: int = 3) -> np.ndarray:
     """Gazebo's bias draw per axis: b ~ N(mean, sigma), negated with probability 0.5."""
