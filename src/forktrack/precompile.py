@@ -115,10 +115,10 @@ def _prepared(name: str, cfg: LocatorConfig | None, evidence, keep_covariance: b
     return run
 
 
-def _first_event(run: PreparedRun, range_event_wanted: bool) -> int:
-    """Index of the first range event (or the first other event) of the run's table."""
-    is_range = run.kernel.ev.code == int(ObsKind.RANGE)
-    return int(np.flatnonzero(is_range if range_event_wanted else ~is_range)[0])
+def _first_event(ev, code: int) -> int | None:
+    """Index of the first event of model ``code`` in the run's events ``ev``, or None."""
+    at = np.flatnonzero(ev.code == code)
+    return int(at[0]) if at.shape[0] else None
 
 
 def compile_model_steps(configs: Iterable[str], cfg: LocatorConfig | None = None) -> None:
@@ -131,9 +131,8 @@ def compile_model_steps(configs: Iterable[str], cfg: LocatorConfig | None = None
         meas, out = (tab.y, tab.var, tab.aux), (buf.xo, buf.Po, buf.nu, buf.rw)
         models = ((IMU_CODE, cols.imu, cols.imu_angle), (FLOW_CODE, cols.flow, cols.flow_angle))
         for code, kcols, angle in models:
-            at = np.flatnonzero(ev.code == code)
-            if at.shape[0] and (code, len(kcols)) not in done:
-                e = int(at[0])
+            e = _first_event(ev, code)
+            if e is not None and (code, len(kcols)) not in done:
                 model_event(k.table, k.consts, ev.code[e], st.x, st.P, st.t, ev.t[e], ev.start[e],
                             ev.count[e], meas, kcols, angle, k.fs, out, buf.mh, buf.mH)  # fmt: skip
                 done.add((code, len(kcols)))
@@ -143,10 +142,9 @@ def compile_range_steps(configs: Iterable[str], cfg: LocatorConfig | None = None
     """Compile (or load) the range kernels of every configuration — plain or robust, for its
     range columns — by one range event of each synthetic run, with the event loop's types."""
     for name, smoothed, evidence in _runs(configs, cfg):
-        run = _prepared(name, cfg, evidence, smoothed)
-        k = run.kernel
-        e = _first_event(run, True)
+        k = _prepared(name, cfg, evidence, smoothed).kernel
         ev, tab, buf, st = k.ev, k.tab, k.buf, k.st
+        e = _first_event(ev, int(ObsKind.RANGE))
         t, s, m = ev.t[e], ev.start[e], ev.count[e]
         consts = k.consts[int(ObsKind.RANGE)]
         out = (buf.xo, buf.Po, buf.nu, buf.rw)

@@ -70,7 +70,6 @@ __all__ = [
     "Track",
     "column_event",
     "event_step",
-    "generic_event",
     "kernel_columns",
     "make_step_buffers",
     "model_event",
@@ -318,7 +317,7 @@ def single_event_step(table, consts, code, t_ev, s, m, tab, fs, st, rp, buf, col
         it, conv, nis = model_event(table, consts, code, st.x, st.P, st.t, t_ev, s, m, meas, cols.flow,
                                     cols.flow_angle, fs, out, buf.mh, buf.mH)  # fmt: skip
         return it, conv, nis, 0, 0
-    it, conv, nis = generic_event(table, consts, code, t_ev, s, m, tab, fs, st, buf)
+    it, conv, nis = event_step(table, model_functions(table), consts, code, t_ev, s, m, tab, fs, st, buf)
     return it, conv, nis, 0, 0
 
 
@@ -329,10 +328,3 @@ def model_event(table, consts, code, x, P, t_now, t_ev, s, m, meas, cols, angle,
     flow's kernel from Python, with the argument types :func:`run_events` gives it."""
     ext = (model_functions(table)[code], mh, mH)
     return column_event(x, P, t_now, t_ev, s, m, meas, consts[code], cols, ext, angle, fs, out)
-
-
-@njit(cache=True, error_model="numpy")
-def generic_event(table, consts, code, t_ev, s, m, tab, fs, st, buf):
-    """:func:`event_step` with the model functions taken from ``table`` here: the generic step
-    for one event (the online locator's, through :func:`single_event_step`)."""
-    return event_step(table, model_functions(table), consts, code, t_ev, s, m, tab, fs, st, buf)
