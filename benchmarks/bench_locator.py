@@ -58,10 +58,12 @@ def circle_ranges(anchors: Anchors, n_batches: int, seed: int = 1) -> RangeStrea
 
 
 def time_locator(
-    anchors: Anchors, ranges: RangeStream, repeats: int = 5, config: str = "uwb"
+    anchors: Anchors, ranges: RangeStream, repeats: int = 5, config: str = "uwb", offsets: bool = False
 ) -> tuple[float, float]:
-    """(updates/s, mean IEKF iterations) of run_locator, best of ``repeats``."""
-    cfg = LocatorConfig(range_sigma_m=SIGMA_M, tag_z_m=TAG_Z_M)
+    """(updates/s, mean IEKF iterations) of run_locator, best of ``repeats``; ``offsets``: with the
+    anchor-offset block (its white σ the problem's)."""
+    cfg = LocatorConfig(range_sigma_m=SIGMA_M, tag_z_m=TAG_Z_M, estimate_anchor_offsets=offsets,
+                        anchor_offset_white_sigma_m=SIGMA_M)  # fmt: skip
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -131,6 +133,12 @@ def main() -> None:
     print(f"  forktrack uwb+nlos    : {rate_nlos:12,.0f} updates/s (mean {it_nlos:.2f} linearisations)")
     rate_1, it_1 = time_locator(a4, asynchronous(rng4))
     print(f"  single-range updates  : {rate_1:12,.0f} updates/s (one anchor per stamp, mean {it_1:.2f})")
+    time_locator(a4, circle_ranges(a4, 200), repeats=1, offsets=True)  # warm-up of that kernel
+    rate_o, it_o = time_locator(a4, rng4, offsets=True)
+    print(
+        f"  uwb + anchor offsets  : {rate_o:12,.0f} updates/s (12 states, one range at a time, "
+        f"mean {it_o:.2f})"
+    )
     print("\ncost vs number of anchors (20,000 cycles)")
     print(f"  {'anchors':>8} {'updates/s':>12} {'µs/update':>10} {'iters':>6}")
     for n in (4, 8, 16, 32):

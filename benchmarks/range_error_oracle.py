@@ -10,7 +10,11 @@ floor, gyro bias 0.005 rad/s) the locator runs twice on the same streams:
   left is the sensor's white noise alone;
 - **at the estimate**: each range minus the LOS offset at the distance of the shipped run's own
   estimate at that stamp — what a range model with the offset curve inside h, h = d + offset(d),
-  would see (one fixed-point pass of it, without changing the filter).
+  would see (one fixed-point pass of it, without changing the filter);
+- **offsets**: the shipped ranges again, with the anchor-offset block
+  (``estimate_anchor_offsets``, estimation/anchor_offsets.py) modelling their correlated error —
+  the fix; its levels come from the channel profile (channel/correction_error.py), not from these
+  runs.
 
 Printed per seed: the range errors' RMS and lag-1 autocorrelation per anchor, and the final z of
 (b_ax, b_ay, b_ω, δψ) against the drawn values; then the RMS z over seeds 14–19. Every link of
@@ -68,7 +72,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", default="11,14,15,16,17,18,19")
     seeds = [int(s) for s in ap.parse_args().seeds.split(",")]
-    z = {"shipped": {}, "oracle": {}, "at-est": {}}
+    z = {"shipped": {}, "oracle": {}, "at-est": {}, "offsets": {}}
 
     def corrected_at(run, dist):
         offset = apparent_distance(run.profile, LinkClass.LOS, dist) - dist
@@ -83,10 +87,12 @@ def main() -> None:
             ("shipped", shipped, est),
             ("oracle", corrected_at(run, d), None),
             ("at-est", corrected_at(run, estimated_distances(run, est, rows, cfg.tag_z_m)), None),
+            ("offsets", shipped, None),
         )
         for name, rng, e_run in variants:
             e = rng.range_m - d
-            z[name][seed] = final_bias_z(run, e_run if e_run is not None else located(run, rng, cfg))
+            c = dataclasses.replace(cfg, estimate_anchor_offsets=True) if name == "offsets" else cfg
+            z[name][seed] = final_bias_z(run, e_run if e_run is not None else located(run, rng, c))
             lags = " ".join(f"{r:+.2f}" for r in lag1(e, rows))
             zs = " ".join(f"{v:+.2f}" for v in z[name][seed])
             print(f"seed {seed:2d} {name:7s}: range error RMS {np.sqrt(np.mean(e**2)):.3f} m, "

@@ -1,8 +1,9 @@
 """The IMU-bias block on simulated scenario-b runs (issue 11's target): the posterior b_ax, b_ay
 and b_ω lie within 2σ of the values the simulator drew for the run (sensors/imu.py: constant +
 dynamic bias at the last IMU sample), having shrunk far below their priors; δψ (the IMU yaw's
-drift, ψ − θ) and the gyro states over seeds are overconfident (strict xfails, the reason says
-why). The online locator and the smoother carry the block too.
+drift, ψ − θ) and the gyro states are consistent over seeds with the anchor offsets
+(estimation/anchor_offsets.py) and over-confident without them. The online locator and the
+smoother carry the block too.
 
 The run: scenario-b's uniform floor (as tests/test_flow_consistency.py: the floor zones' outlier
 frames are a flow-weighting question), the paper's accelerometer bias |0.1| ± 0.01 m/s², and a
@@ -28,33 +29,21 @@ from forktrack.simulation import simulate_run
 
 GYRO_BIAS_RADPS = 0.005
 CONFIG = "uwb+imu+flow"
-YAW_DRIFT_REASON = (
-    "b_ω and δψ are overconfident with the calibrated defaults: RMS z 1.91 and 3.96 over seeds "
-    "14–19 (seed 18: −3.0, −7.2), δψ +2.23σ on seed 11. Cause: the position is "
-    "overconfident (NEES 17.7 per degree of freedom on tuning seeds 1–6, docs/tuning.md) because the "
-    "range errors are correlated in time (lag-1 autocorrelation 0.3–0.7 per anchor, B seed 1) and "
-    "σ_r is white; the "
-    "world velocity the flow rows compare θ with inherits it, and δψ = IMU yaw − θ. Evidence on "
-    "tuning seeds 1–6 (RMS z b_ω / δψ): σ_r 0.0696 (range NIS matched) 1.93 / 4.27, σ_r 0.15 "
-    "0.65 / 1.56, σ_r 0.3 0.45 / 0.36 — but σ_r 0.15 raises B's three-sensor MAE on those seeds "
-    "from 0.038 to 0.047 m. "
-    "The fix is a model of the correlated range error (e.g. per-anchor offset states), not a noise level. "
-    "The correlated error is the bias correction's inversion error (0.058–0.099 m RMS against the "
-    "sensor's white 0.021 m): corrected by the offset at the true distance instead, the same runs give "
-    "RMS z 0.77 / 0.40 over seeds 14–19 and δψ +0.96σ on seed 11 (benchmarks/range_error_oracle.py, "
-    "docs/tuning.md)"
-)
 
 
 @cache
-def biased_run(seed: int):
+def biased_run(seed: int, offsets: bool = False):
+    """Replay 0 of the uniform-floor, gyro-biased scenario-b and its estimate with the IMU-bias
+    block, and with the anchor offsets when ``offsets`` (estimation/anchor_offsets.py)."""
     loaded = load_scenario("scenario-b")
     scn = loaded.scenario
     imu = scn.sensors.imu.model_copy(update={"gyro_bias_mean_radps": GYRO_BIAS_RADPS})
     flow = scn.sensors.flow.model_copy(update={"zones": []})
     scn = scn.model_copy(update={"sensors": scn.sensors.model_copy(update={"imu": imu, "flow": flow})})
     run = simulate_run(loaded.model_copy(update={"scenario": scn}), run_seed_sequence(seed, scn.name, 0))
-    cfg = dataclasses.replace(locator_config_for(scn), estimate_imu_bias=True)
+    cfg = dataclasses.replace(
+        locator_config_for(scn), estimate_imu_bias=True, estimate_anchor_offsets=offsets
+    )
     ranges = correct_range_bias(run.ranges, run.profile)
     est = run_locator(run.anchors, ranges, run.imu, run.flow, CONFIG, cfg, keep_covariance=True)
     return run, ranges, cfg, est
@@ -65,15 +54,17 @@ def drawn_biases(run, t_s: float) -> np.ndarray:
     return run.imu_bias.filter_states(int(np.searchsorted(run.imu.t_s, t_s, side="right")) - 1)
 
 
-def final_z(seed: int) -> np.ndarray:
-    run, _, _, est = biased_run(seed)
+def final_z(seed: int, offsets: bool = False) -> np.ndarray:
+    run, _, _, est = biased_run(seed, offsets)
     values, sigma = imu_bias_track(est)
     return (values[-1] - drawn_biases(run, est.t_s[-1])) / sigma[-1]
 
 
-def test_biases_converge_to_the_drawn_values_within_2_sigma():
-    """b_ax, b_ay and b_ω (the accelerometer- and gyro-bias states of issue 11's target)."""
-    run, _, cfg, est = biased_run(11)
+@pytest.mark.parametrize("offsets", [False, True])
+def test_biases_converge_to_the_drawn_values_within_2_sigma(offsets):
+    """b_ax, b_ay and b_ω (the accelerometer- and gyro-bias states of issue 11's target), with
+    and without the anchor offsets."""
+    run, _, cfg, est = biased_run(11, offsets)
     values, sigma = imu_bias_track(est)
     truth = drawn_biases(run, est.t_s[-1])
     assert np.all(np.abs(truth[:2]) > 0.05) and abs(truth[2]) > 0.004  # the draw is not trivial
@@ -85,16 +76,18 @@ def test_biases_converge_to_the_drawn_values_within_2_sigma():
     assert np.all(np.abs(values[0]) == 0)  # the prior mean: nothing was known at the start
 
 
-@pytest.mark.xfail(strict=True, reason=YAW_DRIFT_REASON)
 def test_yaw_drift_converges_to_the_drawn_value_within_2_sigma():
-    run, _, _, est = biased_run(11)
+    """δψ with the anchor offsets: the range errors' correlated part in states, the filter no
+    longer takes it for information (docs/tuning.md; without them δψ is at +2.23σ here)."""
+    run, _, _, est = biased_run(11, offsets=True)
     values, sigma = imu_bias_track(est)
     z = (values[-1, 3] - drawn_biases(run, est.t_s[-1])[3]) / sigma[-1, 3]
     assert abs(z) < 2.0, z
 
 
-def test_online_locator_carries_the_block_as_the_batch():
-    run, ranges, cfg, est = biased_run(11)
+@pytest.mark.parametrize("offsets", [False, True])
+def test_online_locator_carries_the_block_as_the_batch(offsets):
+    run, ranges, cfg, est = biased_run(11, offsets)
     on = run_online(run.anchors, ranges, run.imu, run.flow, CONFIG, cfg)
     assert on.layout == est.layout and on.state.shape == est.state.shape
     np.testing.assert_allclose(on.state[-1], est.state[-1], rtol=1e-9, atol=1e-12)
@@ -121,7 +114,17 @@ def test_accelerometer_biases_consistent_over_seeds():
     assert np.all(np.sqrt(np.mean(z[:, :2] ** 2, axis=0)) < 1.5), z
 
 
-@pytest.mark.xfail(strict=True, reason=YAW_DRIFT_REASON)
 def test_gyro_bias_and_yaw_drift_consistent_over_seeds():
-    z = np.array([final_z(s) for s in SEEDS])
+    """With the anchor offsets, b_ω and δψ over six more runs: RMS z ≤ 1.5 (0.47 / 0.51 when
+    written)."""
+    z = np.array([final_z(s, offsets=True) for s in SEEDS])
     assert np.all(np.sqrt(np.mean(z[:, 2:] ** 2, axis=0)) < 1.5), z
+
+
+def test_white_range_errors_leave_the_yaw_drift_over_confident():
+    """Why the anchor offsets exist: taking the corrected ranges' errors as white (σ_r the whole
+    error's, the calibrated default) leaves δψ over-confident on the same runs — RMS z 3.96 when
+    written (seed 18: −7.2σ). The correlated error is the bias correction's inversion error
+    (channel/correction_error.py; benchmarks/range_error_oracle.py)."""
+    z = np.array([final_z(s) for s in SEEDS])
+    assert np.sqrt(np.mean(z[:, 3] ** 2)) > 2.0, z

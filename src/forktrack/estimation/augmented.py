@@ -33,9 +33,10 @@ def with_imu_bias(x0, P0, cfg, layout: StateLayout, theta_seeded: bool) -> tuple
     n0, b = x0.shape[0], layout.imu_base
     if n0 != b:
         raise ValueError(f"the IMU-bias block starts at {b}, the prior has {n0} states")
-    x = np.zeros(layout.n)
+    n = b + IMU_BIAS_STATES  # (the anchor-offset block, if any, is appended after this one)
+    x = np.zeros(n)
     x[:n0] = x0
-    P = np.zeros((layout.n, layout.n))
+    P = np.zeros((n, n))
     P[:n0, :n0] = P0
     var = np.zeros(IMU_BIAS_STATES)
     var[[IMU_BIAS_AX, IMU_BIAS_AY]] = cfg.init_accel_bias_sigma_mps2**2
@@ -63,3 +64,17 @@ def imu_bias_track(est) -> tuple[np.ndarray, np.ndarray | None] | None:
         return values, None
     sigma = np.sqrt(np.diagonal(est.P[:, sl, sl], axis1=1, axis2=2))
     return values, sigma
+
+
+def anchor_offset_track(est) -> tuple[np.ndarray, np.ndarray | None] | None:
+    """Per output row of an :class:`~forktrack.estimation.locator.Estimate`: the anchor offsets
+    o_k (n, K) [m] in the order of the run's anchors (estimation/anchor_offsets.py) and their σ
+    (n, K) when the run kept its covariances, or None for a run without the block."""
+    layout = est.layout
+    if not layout.anchor_offsets:
+        return None
+    sl = slice(layout.offset_base, layout.offset_base + layout.anchor_offsets)
+    values = est.state[:, sl].copy()
+    if est.P is None:
+        return values, None
+    return values, np.sqrt(np.diagonal(est.P[:, sl, sl], axis1=1, axis2=2))

@@ -40,7 +40,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
 from forktrack.estimation.iekf import MAX_HALVINGS
 from forktrack.estimation.motion import MAX_STATE, wrap_angle
@@ -123,13 +124,51 @@ def model_rows(x, aux, s, m, consts, cols, w, oh, oH, ext):
 
 @njit(cache=True, error_model="numpy")
 def event_rows(x, aux, s, m, consts, cols, w, oh, oH, ext):
-    """The event's rows at x: :func:`range_rows` when ``ext`` is None, else :func:`model_rows`.
-    The choice is by ``ext``'s type, so numba compiles only the branch a call site uses (a
-    compiled function passed as a value instead would make every caller uncacheable)."""
+    """The event's rows at x: :func:`range_rows` when ``ext`` is None, else
+    :func:`extension_rows` (a registered model's, or one range with its anchor offset). The
+    choice is by ``ext``'s type, so numba compiles only the branch a call site uses (a compiled
+    function passed as a value instead would make every caller uncacheable)."""
     if ext is None:
         range_rows(x, aux, s, m, consts, cols, w, oh, oH)
     else:
+        extension_rows(x, aux, s, m, consts, cols, w, oh, oH, ext)
+
+
+def extension_rows(x, aux, s, m, consts, cols, w, oh, oH, ext):
+    """:func:`model_rows` for ``ext = (evaluate, h, H)``; for an integer ``ext`` = i, the rows of
+    *one* range (m = 1) whose anchor offset o is state i, the last of ``cols``
+    (estimation/anchor_offsets.py): :func:`range_rows` — whose H is 1 on every column past x, y,
+    θ, so on b and on o — with h += x_i. (The plain range rows are left exactly as they are: a
+    per-row offset test inside them cost every range update ~12 %.)"""
+
+
+@overload(extension_rows, inline="always", jit_options={"cache": True, "error_model": "numpy"})
+def _extension_rows_impl(x, aux, s, m, consts, cols, w, oh, oH, ext):
+    if isinstance(ext, types.Integer):
+
+        def offset_range_rows(x, aux, s, m, consts, cols, w, oh, oH, ext):
+            range_rows(x, aux, s, m, consts, cols, w, oh, oH)
+            w[oh] += x[ext]
+
+        return offset_range_rows
+
+    def registered(x, aux, s, m, consts, cols, w, oh, oH, ext):
         model_rows(x, aux, s, m, consts, cols, w, oh, oH, ext)
+
+    return registered
+
+
+@njit(cache=True, error_model="numpy")
+def tag_anchor_distance(x, aux, j, consts):
+    """‖(p_tag, z̄) − b_j‖ [m] at state x for range row j (the h of :func:`range_rows` without
+    the offsets)."""
+    tag_z, lx, ly, _ = range_geometry(consts, x.shape[0])
+    c = math.cos(x[THETA])
+    sn = math.sin(x[THETA])
+    dx = x[0] + lx * c - ly * sn - aux[j, 0]
+    dy = x[1] + lx * sn + ly * c - aux[j, 1]
+    dz = tag_z - aux[j, 2]
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
 
 
 @njit(cache=True, error_model="numpy")

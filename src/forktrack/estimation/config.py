@@ -73,6 +73,9 @@ _POSITIVE = (
     "init_accel_bias_sigma_mps2",
     "init_gyro_bias_sigma_radps",
     "init_imu_yaw_error_sigma_rad",
+    "anchor_offset_white_sigma_m",
+    "anchor_offset_sigma_m",
+    "anchor_offset_length_m",
 )
 _NON_NEGATIVE = (
     "range_bias_rw_density",
@@ -160,6 +163,18 @@ class LocatorConfig:
     #: white drift density of δψ beyond b_ω [rad²/s]: the attitude filter integrating white gyro
     #: noise, σ_n² Δt = (2e-4 rad/s)² · 0.01 s = 4e-10, with margin
     imu_yaw_error_rw_density: float = 1e-9
+    #: estimate a range offset o_k per anchor, a Gauss–Markov process in the tag–anchor distance
+    #: (estimation/anchor_offsets.py); a range's σ is then anchor_offset_white_sigma_m, the white
+    #: part of its error, instead of range_sigma_m (the whole error's). Off: every range error is
+    #: taken as white
+    estimate_anchor_offsets: bool = False
+    #: the three levels of that model: the white σ_r [m], each o_k's stationary σ_o [m] and its
+    #: correlation length ℓ [m] in the distance. Defaults: the gtec-2020 LOS curve's bias-corrected
+    #: range error over the span of its measurements, 4–12 m (``uv run python -m
+    #: forktrack.channel.correction_error``: white 0.0399, field 0.0559 over 0.0532 m)
+    anchor_offset_white_sigma_m: float = 0.040
+    anchor_offset_sigma_m: float = 0.056
+    anchor_offset_length_m: float = 0.053
     #: parameters of the robust strategies (docs/nlos.md); the locator's defaults are the tuned
     #: ones (:data:`TUNED_ROBUST`), RobustConfig() keeps the strategies' own
     robust: RobustConfig = field(default_factory=lambda: RobustConfig(**TUNED_ROBUST))

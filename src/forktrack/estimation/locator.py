@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from forktrack.errors import DataError
+from forktrack.estimation.anchor_offsets import anchor_offsets, refuse_robust, with_anchor_offsets
 from forktrack.estimation.augmented import with_imu_bias
 from forktrack.estimation.config import SENSOR_CONFIGS, LocatorConfig, config_names, parse_config
 from forktrack.estimation.iekf import IekfSettings
@@ -175,7 +176,7 @@ def run_locator(
 
 
 #: the arguments of :func:`~forktrack.estimation.step.run_events`, in its order
-KernelArgs = namedtuple("KernelArgs", "table consts ev tab fs st rp track buf cols generic")
+KernelArgs = namedtuple("KernelArgs", "table consts ev tab fs st rp track buf cols generic offsets")
 
 
 @dataclass(frozen=True)
@@ -228,6 +229,8 @@ def prepare_run(
     if strategy is not None and strategy.evidence_required and evidence is None:
         raise DataError(f"configuration {config_name!r} needs per-range NLOS evidence", field="evidence")
     counts: dict[str, int] = {}
+    if cfg.estimate_anchor_offsets and range_sigma_m is None:  # the white part (anchor_offsets.py)
+        range_sigma_m = np.asarray(cfg.anchor_offset_white_sigma_m, float)
     uwb, kept = prepare_ranges(anchors, ranges, range_sigma_m, cfg, counts)
     rows = {s.name: s.prepare(by_name[s.stream], cfg, counts) for s in others}
     yaw = next(
@@ -238,15 +241,29 @@ def prepare_run(
         ),
         None,
     )
-    init = _initialise(anchors.positions(), uwb, yaw, cfg, counts, init_window_s)
+    init_uwb = uwb
+    if cfg.estimate_anchor_offsets:  # the fix sees each range's whole error: white + its offset
+        init_uwb = (*uwb[:4], uwb[4] + cfg.anchor_offset_sigma_m**2, *uwb[5:])
+    init = _initialise(anchors.positions(), init_uwb, yaw, cfg, counts, init_window_s)
     if init is None:
         return _empty_estimate(counts, len(ranges), sensors)
     b0, x0, P0, t0, fix = init
-    layout = StateLayout(bool(estimate_range_bias), bool(cfg.estimate_imu_bias and "imu" in sensors))
+    n_offsets = len(anchors) if cfg.estimate_anchor_offsets else 0
+    layout = StateLayout(
+        bool(estimate_range_bias), bool(cfg.estimate_imu_bias and "imu" in sensors), n_offsets
+    )
     seeded = bool(P0[StateIndex.THETA, StateIndex.THETA] < np.pi**2)
     if estimate_range_bias:
         x0, P0 = with_range_bias(x0, P0, cfg.range_bias_sigma_m)
     x0, P0 = with_imu_bias(x0, P0, cfg, layout, seeded)
+    offsets = None
+    if n_offsets:
+        refuse_robust(config_name, strategy)
+        x0, P0 = with_anchor_offsets(x0, P0, n_offsets, cfg.anchor_offset_sigma_m)
+        offsets = anchor_offsets(
+            layout.offset_base, n_offsets, cfg.anchor_offset_sigma_m, cfg.anchor_offset_length_m
+        )
+        uwb = (*uwb[:6], np.column_stack([uwb[6], uwb[2]]))  # aux column 3: the anchor's slot
     tab, ev, n_range = event_tables(uwb, b0, t0, rows, counts, evidence, kept, strategy)
     n_out = ev.code.shape[0] + 1
     track = _alloc_track(n_out, keep_covariance, x0.shape[0], layout.range_bias)
@@ -263,14 +280,17 @@ def prepare_run(
     rp = robust_params(strategy, cfg.robust, use_cls)
     max_m = int(max(4, np.max(ev.count, initial=0)))
     # a run without the IMU: the IMU columns its configuration would have (one compiled loop)
-    imu_n = layout.n if "imu" in sensors else StateLayout(layout.range_bias, bool(cfg.estimate_imu_bias)).n
+    # (the IMU's columns lie before the anchor-offset block: its length is not theirs)
+    imu_n = StateLayout(
+        layout.range_bias, layout.imu_bias if "imu" in sensors else bool(cfg.estimate_imu_bias)
+    ).n
     cols = kernel_columns(consts, x0.shape[0], imu_n)
     buf = make_step_buffers(max_m, tab.aux.shape[1], x0.shape[0])
     table = registry.model_table()
     # the generic step only for a sensor without a column kernel (else the loop compiles without it)
     codes = {registry.model_code(registry.sensor(s).model) for s in sensors}
     generic = None if codes <= set(COLUMN_CODES) else table
-    kernel = KernelArgs(table, consts, ev, tab, fs, st, rp, track, buf, cols, generic)
+    kernel = KernelArgs(table, consts, ev, tab, fs, st, rp, track, buf, cols, generic, offsets)
     return PreparedRun(kernel, counts, sensors, strategy, bool(keep_covariance), layout,
                        len(ranges), n_range, kept, int(uwb[1][b0 + 1]), fix)  # fmt: skip
 

@@ -48,6 +48,11 @@ the length):
 The noise of the optional states reaches the kernel as the ``q_bias`` argument: a float (the range
 offset's q_b at index 8 when the state is longer than 8; the paper's and the range-offset runs) or
 an :data:`AugmentedNoise` record (explicit indices; runs with the IMU-bias block).
+
+The anchor-offset block (``LocatorConfig.estimate_anchor_offsets``; after every other block, one
+state o_k [m] per anchor of the run) has F = I and Q = 0 here: its states decorrelate with the
+change of their anchor's distance, not with time, so the range update applies their transition
+when it observes them (estimation/anchor_offsets.py).
 """
 
 from __future__ import annotations
@@ -83,10 +88,19 @@ class StateLayout:
 
     range_bias: bool = False
     imu_bias: bool = False
+    #: number of per-anchor range offsets o_k (the anchor-offset block, last; 0: none)
+    anchor_offsets: int = 0
 
     @property
     def n(self) -> int:
         """State length."""
+        return N_STATE + int(self.range_bias) + IMU_BIAS_STATES * int(self.imu_bias) + self.anchor_offsets
+
+    @property
+    def offset_base(self) -> int:
+        """Index of o_0 (the anchor-offset block's first state, after every other block), or −1."""
+        if not self.anchor_offsets:
+            return -1
         return N_STATE + int(self.range_bias) + IMU_BIAS_STATES * int(self.imu_bias)
 
     @property
@@ -100,10 +114,11 @@ class StateLayout:
         return N_STATE + int(self.range_bias) if self.imu_bias else -1
 
     def noise(self, q_range: float, q_accel: float, q_gyro: float, q_yaw: float):
-        """The ``q_bias`` argument of :func:`predict_inplace`: the float q_range without the
-        IMU-bias block (bit-identical to the paper's and the range-offset runs), else the record."""
+        """The ``q_bias`` argument of :func:`predict_inplace`: a float without the IMU-bias block
+        (bit-identical to the paper's and the range-offset runs) — q_range with the range offset
+        b, else 0 (index 8 is then o_0 of the anchor-offset block, or nothing) — else the record."""
         if not self.imu_bias:
-            return float(q_range)
+            return float(q_range) if self.range_bias else 0.0
         return AugmentedNoise(self.range_index, float(q_range), self.imu_base,
                               float(q_accel), float(q_gyro), float(q_yaw))  # fmt: skip
 

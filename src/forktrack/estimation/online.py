@@ -39,6 +39,7 @@ from enum import IntEnum
 import numpy as np
 
 from forktrack.errors import DataError
+from forktrack.estimation.anchor_offsets import anchor_offsets, refuse_robust, with_anchor_offsets
 from forktrack.estimation.augmented import with_imu_bias
 from forktrack.estimation.config import LocatorConfig, parse_config
 from forktrack.estimation.initialise import InitWindow, initial_state
@@ -134,7 +135,13 @@ class OnlineLocator:
         self.init_info = None  #: InitInfo of the initial fix
         #: the optional states (motion.StateLayout): range offset, IMU-bias block (cfg.estimate_imu_bias)
         imu_bias = bool(c.estimate_imu_bias and "imu" in self.sensors)
-        self.layout = StateLayout(bool(estimate_range_bias), imu_bias)
+        n_offsets = len(anchors) if c.estimate_anchor_offsets else 0
+        if n_offsets:
+            refuse_robust(config_name, self.strategy)
+        self.layout = StateLayout(bool(estimate_range_bias), imu_bias, n_offsets)
+        self._offsets = None  # the anchor-offset block's record, from the initial fix on
+        #: the IMU's columns lie before the anchor-offset block (locator.prepare_run)
+        self._imu_n = StateLayout(bool(estimate_range_bias), imu_bias).n
         self._fs = filter_settings(c, self.layout)
         n = self.layout.n
         names = [s for s in registry.sensor_names() if s in self.sensors]
@@ -178,6 +185,9 @@ class OnlineLocator:
         ids = np.asarray(anchors.anchor_id)
         if np.unique(ids).shape[0] != ids.shape[0]:
             raise DataError("duplicate anchor ids", field="anchor_id")
+        if self.layout.anchor_offsets and ids.shape[0] != self.layout.anchor_offsets:
+            raise DataError(f"{ids.shape[0]} anchors: the anchor offsets of this locator are for "
+                            f"{self.layout.anchor_offsets} (one state each)", field="anchor_id")  # fmt: skip
         order = np.argsort(ids, kind="stable")
         self._ids_sorted, self._order = ids[order], order
         self._xyz = np.ascontiguousarray(anchors.positions(), float).reshape(-1, 3)
@@ -223,9 +233,10 @@ class OnlineLocator:
         )
         code = registry.model_code(registry.sensor(name).model)
         rp = robust_params(self.strategy, self.cfg.robust, p_soft is not None)
-        cols = kernel_columns(self._consts, self._st.x.shape[0])
+        cols = kernel_columns(self._consts, self._st.x.shape[0], self._imu_n)
         table, fs, st, buf = registry.model_table(), self._fs, self._st, self._buf
-        res = single_event_step(table, self._consts, code, float(t), 0, m, tab, fs, st, rp, buf, cols)
+        off = self._offsets
+        res = single_event_step(table, self._consts, code, float(t), 0, m, tab, fs, st, rp, buf, cols, off)
         if name == "uwb":
             self.last_status, self.last_weight = tab.status.copy(), tab.weight.copy()
         self.last = (int(res[0]), bool(res[1]), float(res[2]))
@@ -272,14 +283,16 @@ class OnlineLocator:
         if not keep.any():
             self.counts["uwb_cycles_empty"] += 1
             return Step.SKIPPED
-        sigma = np.broadcast_to(
-            np.asarray(self.cfg.range_sigma_m if sigma_m is None else sigma_m, float), r.shape
-        )
+        if sigma_m is None:  # with the anchor offsets, the white part (anchor_offsets.py)
+            c = self.cfg
+            sigma_m = c.anchor_offset_white_sigma_m if self.layout.anchor_offsets else c.range_sigma_m
+        sigma = np.broadcast_to(np.asarray(sigma_m, float), r.shape)
         if not np.all(sigma[keep] > 0):
             raise DataError("range sigma must be > 0 for every used range", field="range_sigma_m")
         rows, r, var = np.ascontiguousarray(rows[keep]), np.ascontiguousarray(r[keep]), sigma[keep] ** 2
-        if not self.initialised:
-            return self._initialise(t, rows, r, var)
+        if not self.initialised:  # with the anchor offsets the fix sees white + offset variance
+            extra = self.cfg.anchor_offset_sigma_m**2 if self.layout.anchor_offsets else 0.0
+            return self._initialise(t, rows, r, var + extra)
         use_cls = self.strategy is not None and self.strategy.classifier and p_soft is not None
         ev = (
             (
@@ -289,7 +302,10 @@ class OnlineLocator:
             if use_cls
             else (None, None)
         )
-        return self._update("uwb", t, r, var, self._xyz[rows], *ev)
+        aux = self._xyz[rows]
+        if self.layout.anchor_offsets:  # aux column 3: the anchor's slot (its offset state)
+            aux = np.column_stack([aux, rows])
+        return self._update("uwb", t, r, var, aux, *ev)
 
     def _initialise(self, t, rows, r, var) -> Step:
         self.counts["uwb_cycles_before_init"] += 1
@@ -302,6 +318,12 @@ class OnlineLocator:
         if self.layout.range_bias:
             x0, P0 = with_range_bias(x0, P0, self.cfg.range_bias_sigma_m)
         x0, P0 = with_imu_bias(x0, P0, self.cfg, self.layout, bool(np.isfinite(self._prior_imu_yaw)))
+        if self.layout.anchor_offsets:
+            c, k = self.cfg, self.layout.anchor_offsets
+            x0, P0 = with_anchor_offsets(x0, P0, k, c.anchor_offset_sigma_m)
+            self._offsets = anchor_offsets(
+                self.layout.offset_base, k, c.anchor_offset_sigma_m, c.anchor_offset_length_m
+            )
         self._st.x[:], self._st.P[:, :] = x0, P0
         self._st.t[0] = self._t0 = float(t)
         self._st.bad_streak[0] = 0

@@ -115,6 +115,10 @@ def smooth(est: Estimate) -> Estimate:
     if est.P is None or est.process_noise is None:
         reason = "smoothing needs the filter's covariances: run_locator(..., keep_covariance=True)"
         raise ForktrackError(reason)
+    if est.layout.anchor_offsets:
+        reason = ("the RTS smoother does not model the anchor offsets' transition (applied inside "
+                  "the range update, estimation/anchor_offsets.py): smooth a run without them")  # fmt: skip
+        raise ForktrackError(reason, field="estimate_anchor_offsets")
     n = len(est)
     if n == 0:
         return est

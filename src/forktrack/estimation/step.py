@@ -44,6 +44,7 @@ import numpy as np
 from numba import njit
 from numba.core.errors import NumbaExperimentalFeatureWarning
 
+from forktrack.estimation.anchor_offsets import offset_range_update
 from forktrack.estimation.column_update import STRIDE, column_iekf, make_range_scratch, range_columns
 from forktrack.estimation.iekf import (
     IekfSettings,
@@ -170,6 +171,19 @@ def column_event(x, P, t_now, t_ev, s, m, meas, consts, cols, ext, angle, fs, ou
 
 
 @njit(cache=True, error_model="numpy")
+def offset_range_event(x, P, t_now, t_ev, s, m, meas, consts, cols, angle, offsets, fs, out):
+    """A range event with the anchor-offset block ``offsets``: predict to ``t_ev``, then
+    :func:`~forktrack.estimation.anchor_offsets.offset_range_update` (the ranges one at a time,
+    each with its anchor's offset), (x, P) advanced in place. Returns ``(iterations, converged,
+    nis)``."""
+    predict_to(x, P, t_now, t_ev, fs)
+    y, var, aux = meas
+    xo, Po, nu, rw = out
+    return offset_range_update(x, P, y, var, aux, s, m, consts, cols, angle, offsets, fs.iekf.max_iter,
+                               fs.iekf.tol, xo, Po, nu, rw)  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
 def robust_range_event(x, P, t_now, t_ev, s, m, tab, consts, cols, fs, rp, bad_streak, out, sc):
     """A range event under the robust strategy ``rp``: predict to ``t_ev``, then
     :func:`~forktrack.estimation.robust.robust_range_update` over rows s … s+m−1 of ``tab``
@@ -217,11 +231,13 @@ def event_step(table, fns, consts, code, t_ev, s, m, tab, fs, st, buf):
 
 
 @njit(cache=True, error_model="numpy")
-def run_events(table, consts, ev, tab, fs, st, rp, track, buf, cols, generic):
+def run_events(table, consts, ev, tab, fs, st, rp, track, buf, cols, generic, offsets):
     """The batch loop: every event through its kernel (:func:`dispatch`), output row e + 1 of
     ``track`` (``buf``: :func:`make_step_buffers` for the run's largest event; ``cols``:
     :class:`Columns`; ``generic``: the model table when the configuration has a model without a
-    column kernel, else None — the loop then compiles without the generic step).
+    column kernel, else None — the loop then compiles without the generic step; ``offsets``: the
+    run's :class:`~.anchor_offsets.AnchorOffsets`, or None — an argument of its own, not a field
+    of ``cols``: a None inside that record slowed every event by ~13 %).
 
     The records' arrays are taken into locals once, before the loop: reading an array field of a
     record inside the loop costs a reference-count increment and decrement per access, which on
@@ -254,9 +270,14 @@ def run_events(table, consts, ev, tab, fs, st, rp, track, buf, cols, generic):
         infl = 1.0
         if c == RANGE_CODE:
             if rp is None:
-                it, conv, nis = column_event(
-                    x, P, t_now, t_ev, s, m, meas, range_consts, cols.range, None, cols.range_angle, fs, out
-                )
+                rc, ra = cols.range, cols.range_angle
+                if offsets is None:  # (pruned at compile time: offsets is an argument)
+                    it, conv, nis = column_event(
+                        x, P, t_now, t_ev, s, m, meas, range_consts, rc, None, ra, fs, out
+                    )
+                else:
+                    it, conv, nis = offset_range_event(x, P, t_now, t_ev, s, m, meas, range_consts, rc, ra,
+                                                       offsets, fs, out)  # fmt: skip
             else:
                 it, conv, nis, nrej, ndown, infl = robust_range_event(
                     x, P, t_now, t_ev, s, m, tab, range_consts, cols.range, fs, rp, bad_streak, out, sc
@@ -294,7 +315,7 @@ def run_events(table, consts, ev, tab, fs, st, rp, track, buf, cols, generic):
 
 
 @njit(cache=True, error_model="numpy")
-def single_event_step(table, consts, code, t_ev, s, m, tab, fs, st, rp, buf, cols):
+def single_event_step(table, consts, code, t_ev, s, m, tab, fs, st, rp, buf, cols, offsets):
     """One event from Python (the online locator), dispatched as :func:`run_events` does (with
     the generic step: the online locator takes any configuration).
     Returns ``(iterations, converged, nis, rejected, downweighted)``."""
@@ -302,9 +323,14 @@ def single_event_step(table, consts, code, t_ev, s, m, tab, fs, st, rp, buf, col
     meas = (tab.y, tab.var, tab.aux)
     if code == RANGE_CODE:
         if rp is None:
-            it, conv, nis = column_event(
-                st.x, st.P, st.t, t_ev, s, m, meas, consts[code], cols.range, None, cols.range_angle, fs, out
-            )
+            rc, ra = cols.range, cols.range_angle
+            if offsets is None:
+                it, conv, nis = column_event(
+                    st.x, st.P, st.t, t_ev, s, m, meas, consts[code], rc, None, ra, fs, out
+                )
+            else:
+                it, conv, nis = offset_range_event(st.x, st.P, st.t, t_ev, s, m, meas, consts[code], rc, ra,
+                                                   offsets, fs, out)  # fmt: skip
             return it, conv, nis, 0, 0
         res = robust_range_event(st.x, st.P, st.t, t_ev, s, m, tab, consts[code], cols.range, fs, rp,
                                  st.bad_streak, out, buf.scratch)  # fmt: skip

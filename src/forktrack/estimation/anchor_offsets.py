@@ -1,0 +1,129 @@
+"""Per-anchor range offsets: the range error that is a function of the tag–anchor distance.
+
+A UWB range's error is not white. The channel's offset curve (the gtec tables: offset_c(L) per
+0.1 m row, jumping by up to ~0.2 m between rows) makes the bias-corrected range err by a
+deterministic function of the distance (channel/correction_error.py measures it: σ ≈ 0.055 m with a
+correlation length of ≈ 0.055 m on gtec-2020 LOS, against a white part of ≈ 0.042 m), and real
+anchors add their own antenna delays and multipath, slowly varying with the geometry. Along a route
+the distance to an anchor changes slowly — not at all while the truck waits — so a filter that
+takes these errors as white believes its position, and through it the heading and the IMU biases,
+far more than it should (docs/tuning.md, "Why the yaw drift was over-confident").
+
+The model (``LocatorConfig.estimate_anchor_offsets``): one state o_k [m] per anchor k, after
+every other block of the state (motion.StateLayout.offset_base), with
+
+    r_j = ‖(p_tag, z̄) − a_k‖ + b + o_k + v_j,     v_j ~ N(0, σ_r²) white,
+
+and o_k a first-order Gauss–Markov process *in the distance* d_k = ‖(p_tag, z̄) − a_k‖ rather than
+in time: between two observations of anchor k at distances d and d′,
+
+    o_k′ = φ o_k + w,   φ = exp(−|d′ − d| / ℓ),   w ~ N(0, σ_o² (1 − φ²)),
+
+so o_k is stationary with variance σ_o² and correlation exp(−|Δd|/ℓ) over a distance change Δd
+(σ_o = ``anchor_offset_sigma_m``, ℓ = ``anchor_offset_length_m``). Prior o_k ~ N(0, σ_o²),
+independent. The transition of o_k is applied when anchor k is observed (its F is the identity in
+the prediction, motion.py): the offsets evolve with their anchors' distances, which only the range
+update knows. |Δd| is taken at the filter's estimates (the prior at the new observation, the
+posterior at the last), a known input of the transition as dt is of the prediction.
+
+A batch's ranges are applied one after the other (:func:`offset_range_update`), each by the IEKF
+on the range model's columns plus its anchor's o_k (column_update.column_iekf, one component):
+every range observes a different offset state, so a batch's column set would be as long as the
+batch; one range at a time keeps the compile-time column count fixed. For independent ranges the
+sequential and the joint update have the same MAP cost; the IEKF relinearises per range. The
+batch NIS reported is the sum of the ranges' NIS (χ² with m degrees of freedom, as the joint
+one). Robust strategies and the RTS smoother do not carry the block (locator.prepare_run and
+smoother.smooth refuse it with a clear error).
+
+Frames and units: world-frame metres; ``aux`` range rows (b_x, b_y, b_z, k) — the anchor [m] and
+its slot k in the run's anchors (column 3, read by :func:`offset_range_update` only).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+
+import numpy as np
+from numba import njit
+
+from forktrack.errors import ForktrackError
+from forktrack.estimation.column_update import column_iekf, tag_anchor_distance
+from forktrack.estimation.linalg import copy_matrix, copy_vector
+
+#: the block's parameters in the compiled loop: first index o_0, correlation length ℓ [m],
+#: stationary variance σ_o² [m²], and the distance [m] at each anchor's last observation (K,)
+#: (NaN: not yet observed; updated in place)
+AnchorOffsets = namedtuple("AnchorOffsets", "base length var d_last")
+
+
+def refuse_robust(config_name: str, strategy) -> None:
+    """The block is not carried by the robust strategies' batch updates: a clear error for a
+    configuration with one (``strategy`` not None)."""
+    if strategy is not None:
+        reason = (
+            f"not available with the robust strategy of {config_name!r} (a configuration without '+...' is)"
+        )
+        raise ForktrackError(reason, field="estimate_anchor_offsets")
+
+
+def anchor_offsets(base: int, k: int, sigma_m: float, length_m: float) -> AnchorOffsets:
+    """The :class:`AnchorOffsets` record of a run with ``k`` anchors, none observed yet."""
+    return AnchorOffsets(int(base), float(length_m), float(sigma_m) ** 2, np.full(int(k), np.nan))
+
+
+def with_anchor_offsets(
+    x0: np.ndarray, P0: np.ndarray, k: int, sigma_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The prior extended by ``k`` offsets o ~ N(0, σ_o² I), uncorrelated with the rest."""
+    n = x0.shape[0]
+    x = np.zeros(n + k)
+    x[:n] = x0
+    P = np.zeros((n + k, n + k))
+    P[:n, :n] = P0
+    P[n:, n:] = np.eye(k) * float(sigma_m) ** 2
+    return x, P
+
+
+@njit(cache=True, error_model="numpy")
+def decay_offset(x, P, i, phi, var):
+    """o_i's transition in place: x_i ← φ x_i; P's row and column i × φ (P_ii × φ²), then
+    P_ii += σ_o² (1 − φ²)."""
+    x[i] *= phi
+    for j in range(P.shape[0]):
+        P[i, j] *= phi
+    for j in range(P.shape[0]):
+        P[j, i] *= phi
+    P[i, i] += var * (1.0 - phi * phi)
+
+
+@njit(cache=True, error_model="numpy")
+def offset_range_update(x, P, y, var, aux, s, m, consts, cols, angle, off, max_iter, tol, xo, Po, nu, w):
+    """Ranges s … s+m−1 one after the other: for each, its anchor's offset transition
+    (:func:`decay_offset` with φ = exp(−|d − d_last|/ℓ) at the prior distance d; none at the
+    anchor's first observation), then the IEKF on ``cols`` + (o_k,), (x, P) ← its posterior, and
+    d_last ← the posterior distance. (x, P) are advanced in place; (xo, Po, nu, w) are the
+    column kernel's outputs and scratch. Returns (iterations, converged, nis) summed over the
+    ranges (converged: all of them)."""
+    it_all = 0
+    conv_all = True
+    nis_all = 0.0
+    for j in range(s, s + m):
+        k = int(aux[j, 3])
+        i = off.base + k
+        last = off.d_last[k]
+        if last == last:  # observed before: the distance since then decorrelates o_k
+            d = tag_anchor_distance(x, aux, j, consts)
+            decay_offset(x, P, i, math.exp(-abs(d - last) / off.length), off.var)
+        oc = cols + (i,)  # noqa: RUF005 (a tuple concatenation numba types; no starred build)
+        # ext = i: the range's rows with x_i added to h (column_update.extension_rows)
+        it, conv, nis = column_iekf(
+            x, P, y, var, aux, j, 1, consts, oc, i, angle, max_iter, tol, xo, Po, nu, w
+        )
+        copy_vector(xo, x)
+        copy_matrix(Po, P)
+        off.d_last[k] = tag_anchor_distance(x, aux, j, consts)
+        it_all += it
+        conv_all = conv_all and conv
+        nis_all += nis
+    return it_all, conv_all, nis_all
