@@ -37,7 +37,7 @@ from ..campaign import HEADING_SENSORS, SIMULATED_RULE, correct_range_bias, stre
 from ..channel import get_profile
 from ..errors import DataError, ForktrackError
 from ..estimation import SENSOR_CONFIGS, Estimate, LocatorConfig, ObsKind, parse_config, run_locator
-from ..estimation.augmented import IMU_BIAS_NAMES, imu_bias_track
+from ..estimation.augmented import IMU_BIAS_NAMES, anchor_offset_track, imu_bias_track
 from ..evaluation import TRUTH_STAMPS, EvaluationResult, Scored, Track, score
 from ..io.atomic import atomic_write_text
 from ..io.run_dir import RUN_FORMAT, RunInputs, read_run_dir, read_streams
@@ -276,6 +276,10 @@ def locate(
     imu_bias = imu_bias_track(est)
     if imu_bias is not None:  # the last posterior of the IMU-bias block (docs/imu-bias.md)
         result["imu_bias"] = {name: float(imu_bias[0][-1, k]) for k, name in enumerate(IMU_BIAS_NAMES)}
+    offsets = anchor_offset_track(est)
+    if offsets is not None:  # the last posterior of each anchor's offset o_k [m] (docs/anchor-offsets.md)
+        ids = [str(a) for a in inputs.anchors.anchor_id]
+        result["anchor_offsets_m"] = {a: float(v) for a, v in zip(ids, offsets[0][-1], strict=True)}
     smoothed = None
     if smooth:
         from ..estimation.smoother import smooth as rts_smooth

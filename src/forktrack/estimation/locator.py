@@ -163,6 +163,10 @@ def run_locator(
     its σ; off, the filter has the paper's 8 states and is unchanged bit for bit.
     ``cfg.estimate_imu_bias`` adds the IMU-bias block in configurations with the IMU
     (:mod:`forktrack.estimation.augmented`; ``Estimate.layout`` says where it is).
+    ``cfg.estimate_anchor_offsets`` adds one range offset per anchor of ``anchors``, last
+    (:mod:`forktrack.estimation.anchor_offsets`; read them with
+    ``augmented.anchor_offset_track``); the ranges' σ is then ``cfg.anchor_offset_white_sigma_m``
+    unless ``range_sigma_m`` is given.
     """
     run = prepare_run(
         anchors, ranges, imu, flow, config_name, cfg, range_sigma_m=range_sigma_m, evidence=evidence,

@@ -12,7 +12,9 @@ P⁻ = F P Fᵀ + Q; nothing for dt ≤ 0), then updates by its model:
   the IEKF on the columns the ranges observe
   (:func:`~forktrack.estimation.column_update.column_iekf`) — or, under a robust strategy,
   :func:`robust_range_event` (:func:`~forktrack.estimation.robust.robust_range_update`, with the
-  lost-track monitor kept in :class:`FilterState` ``bad_streak``);
+  lost-track monitor kept in :class:`FilterState` ``bad_streak``); with the anchor-offset block
+  (the loop's ``offsets`` argument, :mod:`~forktrack.estimation.anchor_offsets`),
+  :func:`offset_range_event` — the ranges one at a time, each with its anchor's offset;
 - IMU and flow rows: :func:`column_event` with the model's own evaluate function (from the
   registry table) on its columns — the same IEKF, specialised to the model's column count;
 - any other model (odometry, a model registered from outside): :func:`event_step`, which
