@@ -222,8 +222,16 @@ def test_robust_strategy_smoother_and_anchor_changes_are_refused_clearly():
         smooth(est)
     loc = OnlineLocator(anchors, "uwb", cfg)
     three = Anchors(anchors.anchor_id[:3], anchors.x_m[:3], anchors.y_m[:3], anchors.z_m[:3])
-    with pytest.raises(DataError, match="3 anchors: the anchor offsets of this locator are for 4"):
+    with pytest.raises(DataError, match=r"anchor_id: the anchor list changed \(4 → 3 anchors"):
         loc.set_anchors(three)
+    shuffled = Anchors(anchors.anchor_id[::-1], anchors.x_m[::-1], anchors.y_m[::-1], anchors.z_m[::-1])
+    with pytest.raises(DataError, match="the anchor list changed"):
+        loc.set_anchors(shuffled)
+    moved = Anchors(anchors.anchor_id, anchors.x_m + 0.1, anchors.y_m, anchors.z_m)
+    loc.set_anchors(moved)  # the same anchors, surveyed again: kept
+    empty = Anchors(np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros(0))
+    with pytest.raises(DataError, match="estimate_anchor_offsets: needs the anchors"):
+        OnlineLocator(empty, "uwb", cfg)
 
 
 @pytest.mark.parametrize(
@@ -232,3 +240,19 @@ def test_robust_strategy_smoother_and_anchor_changes_are_refused_clearly():
 def test_levels_must_be_positive(key):
     with pytest.raises(ForktrackError, match=f"{key}: must be > 0"):
         dataclasses.replace(LocatorConfig(), **{key: 0.0})
+
+
+def test_ros_pipeline_takes_the_offsets_with_a_fixed_anchor_list_only(tmp_path):
+    from forktrack.ros.pipeline import Pipeline, Settings
+
+    (tmp_path / "loc.yaml").write_text("estimate_anchor_offsets: true\n")
+    (tmp_path / "anchors.csv").write_text("anchor_id,x_m,y_m,z_m\nA,0,0,3\nB,12,0,3\nC,12,9,3\nD,0,9,3\n")
+    loc_yaml, csv = str(tmp_path / "loc.yaml"), str(tmp_path / "anchors.csv")
+    with pytest.raises(
+        ForktrackError, match="--locator-config: estimate_anchor_offsets needs a fixed anchor list"
+    ):
+        Pipeline(Settings(locator_config=loc_yaml))
+    with pytest.raises(ForktrackError, match="estimate_anchor_offsets: not available with the robust"):
+        Pipeline(Settings(locator_config=loc_yaml, anchors_csv=csv, config="uwb+nlos"))
+    pipe = Pipeline(Settings(locator_config=loc_yaml, anchors_csv=csv, config="uwb"))
+    assert pipe.make_locator().layout == StateLayout(anchor_offsets=4)

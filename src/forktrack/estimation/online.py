@@ -136,8 +136,11 @@ class OnlineLocator:
         #: the optional states (motion.StateLayout): range offset, IMU-bias block (cfg.estimate_imu_bias)
         imu_bias = bool(c.estimate_imu_bias and "imu" in self.sensors)
         n_offsets = len(anchors) if c.estimate_anchor_offsets else 0
-        if n_offsets:
+        if c.estimate_anchor_offsets:
             refuse_robust(config_name, self.strategy)
+            if not n_offsets:
+                raise DataError("needs the anchors when the locator is made (one state each)",
+                                field="estimate_anchor_offsets")  # fmt: skip
         self.layout = StateLayout(bool(estimate_range_bias), imu_bias, n_offsets)
         self._offsets = None  # the anchor-offset block's record, from the initial fix on
         #: the IMU's columns lie before the anchor-offset block (locator.prepare_run)
@@ -185,9 +188,14 @@ class OnlineLocator:
         ids = np.asarray(anchors.anchor_id)
         if np.unique(ids).shape[0] != ids.shape[0]:
             raise DataError("duplicate anchor ids", field="anchor_id")
-        if self.layout.anchor_offsets and ids.shape[0] != self.layout.anchor_offsets:
-            raise DataError(f"{ids.shape[0]} anchors: the anchor offsets of this locator are for "
-                            f"{self.layout.anchor_offsets} (one state each)", field="anchor_id")  # fmt: skip
+        if self.layout.anchor_offsets:  # one state per anchor, in the first list's order
+            first = getattr(self, "_offset_ids", None)
+            if first is not None and not np.array_equal(ids, first):
+                reason = (f"the anchor list changed ({first.shape[0]} → {ids.shape[0]} anchors, or "
+                          "other ids or order): the anchor offsets are one state per anchor of the "
+                          "first list")  # fmt: skip
+                raise DataError(reason, field="anchor_id")
+            self._offset_ids = ids.copy()
         order = np.argsort(ids, kind="stable")
         self._ids_sorted, self._order = ids[order], order
         self._xyz = np.ascontiguousarray(anchors.positions(), float).reshape(-1, 3)

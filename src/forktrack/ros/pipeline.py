@@ -33,6 +33,7 @@ import numpy as np
 
 from forktrack.anchor_ids import as_id_array, canonical_id, ros_anchor_numbers
 from forktrack.errors import DataError, ForktrackError
+from forktrack.estimation.anchor_offsets import refuse_robust
 from forktrack.estimation.config import LocatorConfig, parse_config
 from forktrack.estimation.online import OnlineLocator, Step
 from forktrack.io import ros_msgs as rm
@@ -136,6 +137,8 @@ class Pipeline:
             from forktrack.locator_config import load_locator_file
 
             self.locator_section = load_locator_file(settings.locator_config)
+            if getattr(self.locator_section, "estimate_anchor_offsets", False):
+                self._check_anchor_offsets()
         self.loc: OnlineLocator | None = None
         self.heap: list[tuple] = []
         self._n = 0  # arrival counter (heap tie-break)
@@ -248,6 +251,15 @@ class Pipeline:
             self.meta = json.loads(rm.typestore(1).deserialize_ros1(raw, rm.STRING).data)
         except Exception:
             self.log.warning("meta: not a JSON std_msgs/String; ignored")
+
+    def _check_anchor_offsets(self) -> None:
+        """The anchor offsets (docs/anchor-offsets.md) need a fixed anchor list and no robust
+        strategy: refused at start, not at the first range."""
+        if not self.s.anchors_csv:
+            reason = ("estimate_anchor_offsets needs a fixed anchor list (one state per anchor): give "
+                      "--anchors; the MarkerArray's list can change while the node runs")  # fmt: skip
+            raise ForktrackError(reason, field="--locator-config")
+        refuse_robust(self.s.config, parse_config(self.s.config)[1])
 
     # --- processing -----------------------------------------------------------------------------------
     def make_locator(self) -> OnlineLocator:
