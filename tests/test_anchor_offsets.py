@@ -25,6 +25,7 @@ from forktrack.estimation.column_update import make_range_scratch
 from forktrack.estimation.locator import run_locator
 from forktrack.estimation.motion import StateLayout
 from forktrack.estimation.online import OnlineLocator, run_online
+from forktrack.estimation.robust import RangeStatus
 from forktrack.estimation.smoother import smooth
 from forktrack.streams import Anchors, RangeStream
 
@@ -210,13 +211,9 @@ def test_online_equals_batch_with_offsets():
     np.testing.assert_allclose(on.state[-1], est.state[-1], rtol=1e-9, atol=1e-12)
 
 
-def test_robust_strategy_smoother_and_anchor_changes_are_refused_clearly():
+def test_smoother_and_anchor_changes_are_refused_clearly():
     anchors, ranges = static_log(np.zeros(4), cycles=50)
     cfg = LocatorConfig(estimate_anchor_offsets=True)
-    with pytest.raises(ForktrackError, match="estimate_anchor_offsets: not available with the robust"):
-        run_locator(anchors, ranges, None, None, "uwb+gate", cfg)
-    with pytest.raises(ForktrackError, match="estimate_anchor_offsets: not available with the robust"):
-        OnlineLocator(anchors, "uwb+gate", cfg)
     est = run_locator(anchors, ranges, None, None, "uwb", cfg, keep_covariance=True)
     with pytest.raises(ForktrackError, match="estimate_anchor_offsets: the RTS smoother"):
         smooth(est)
@@ -252,7 +249,38 @@ def test_ros_pipeline_takes_the_offsets_with_a_fixed_anchor_list_only(tmp_path):
         ForktrackError, match="--locator-config: estimate_anchor_offsets needs a fixed anchor list"
     ):
         Pipeline(Settings(locator_config=loc_yaml))
-    with pytest.raises(ForktrackError, match="estimate_anchor_offsets: not available with the robust"):
-        Pipeline(Settings(locator_config=loc_yaml, anchors_csv=csv, config="uwb+nlos"))
     pipe = Pipeline(Settings(locator_config=loc_yaml, anchors_csv=csv, config="uwb"))
     assert pipe.make_locator().layout == StateLayout(anchor_offsets=4)
+
+
+def test_gate_with_offsets_on_clean_ranges_is_the_plain_offset_filter():
+    """A gate that rejects nothing leaves the robust update the plain IEKF (range_irls without
+    IRLS and leave-one-out is range_iekf): `uwb+gate` and `uwb` with the offsets give one track."""
+    anchors, ranges = static_log(np.array([0.05, -0.03, 0.02, 0.0]), cycles=200)
+    cfg = LocatorConfig(estimate_anchor_offsets=True, anchor_offset_white_sigma_m=0.03)
+    plain = run_locator(anchors, ranges, None, None, "uwb", cfg)
+    gated = run_locator(anchors, ranges, None, None, "uwb+gate", cfg)
+    assert gated.counts["ranges_rejected_gate"] == 0
+    np.testing.assert_allclose(gated.state, plain.state, rtol=0, atol=1e-12)
+
+
+def test_robust_offsets_reject_an_outlier_and_online_matches_batch():
+    """`nlos` with the offsets is gate + Huber + classifier (leave-one-out has no batch to
+    compare, anchor_offsets.per_range_strategy): one range +5 m off (a multipath spike) fails
+    the gate and is not used, the track is unmoved by it, and the online locator gives the
+    batch's states. `loo` alone becomes the gate too."""
+    anchors, ranges = static_log(np.zeros(4), cycles=200)
+    r = ranges.range_m.copy()
+    bad = 4 * 120 + 2
+    r[bad] += 5.0
+    spiky = dataclasses.replace(ranges, range_m=r)
+    cfg = LocatorConfig(estimate_anchor_offsets=True, anchor_offset_white_sigma_m=0.03)
+    est = run_locator(anchors, spiky, None, None, "uwb+nlos", cfg)
+    assert est.range_status[bad] == RangeStatus.REJECTED_GATE
+    assert est.counts["ranges_rejected_gate"] == 1
+    clean = run_locator(anchors, ranges, None, None, "uwb+nlos", cfg)
+    assert np.max(np.hypot(est.x_m - clean.x_m, est.y_m - clean.y_m)) < 0.02
+    loo = run_locator(anchors, spiky, None, None, "uwb+loo", cfg)
+    assert loo.range_status[bad] == RangeStatus.REJECTED_GATE and loo.counts["ranges_rejected_loo"] == 0
+    on = run_online(anchors, spiky, None, None, "uwb+nlos", cfg)
+    np.testing.assert_allclose(on.state[-1], est.state[-1], rtol=1e-9, atol=1e-12)

@@ -1,6 +1,6 @@
 """`forktrack locate --locator-config` with ``estimate_anchor_offsets: true``: the last offset of
-every anchor lands in locate.json under the anchor's id; a robust configuration and ``--smooth``
-are refused with the key named, exit 2 and no output directory."""
+every anchor lands in locate.json under the anchor's id; ``--smooth`` is refused with the key
+named, exit 2 and no output directory; the robust default ``+nlos`` runs."""
 
 from __future__ import annotations
 
@@ -24,8 +24,8 @@ def test_locate_reports_each_anchors_offset_and_refuses_what_it_cannot_do(tmp_pa
     # the field's σ is 0.056 m: a posterior offset of a few of those is the field, more is a bug
     assert all(abs(v) < 0.2 for v in offsets.values()) and any(v != 0 for v in offsets.values())
     capsys.readouterr()
-    for extra, name in ((["--config", "uwb+nlos"], "robust"), (["--smooth"], "smooth")):
-        bad = tmp_path / name
-        assert main([*args, *extra, "--out", str(bad)]) == 2
-        assert "estimate_anchor_offsets: " in capsys.readouterr().err
-        assert not bad.exists()
+    bad = tmp_path / "smooth"
+    assert main([*args, "--smooth", "--out", str(bad)]) == 2
+    assert "estimate_anchor_offsets: the RTS smoother" in capsys.readouterr().err
+    assert not bad.exists()
+    assert main([*args, "--config", "uwb+nlos", "--out", str(tmp_path / "nlos")]) == 0  # gate + Huber

@@ -73,7 +73,7 @@ def _update(x, P, y, var, *, gate=False, loo=False, mode=0, cls=False, p_soft=No
     aux = np.ascontiguousarray(anchors, float)
     res = robust_range_update(
         x, P, (y, var, aux), 0, m, consts, range_columns(consts, 8), IekfSettings(50, 1e-4), (ps, ph), rp,
-        force_open, (xo, Po, nu), (status, weight), make_scratch(m, 3, 8), make_range_scratch(m, 8),
+        force_open, (xo, Po, nu), (status, weight), make_scratch(m, 3, 8), make_range_scratch(m, 8), None,
     )  # fmt: skip
     return xo, Po, status, weight, res
 
@@ -187,7 +187,7 @@ def test_irls_mode_zero_equals_the_plain_iekf():
     xo, Po, nu, w, r = np.zeros(8), np.zeros((8, 8)), np.zeros(6), np.zeros(6), np.zeros(6)
     it, conv, nis, _, loo = range_irls(
         x, P, y, var, ANCHORS_XYZ, 6, consts, cols, IekfSettings(50, 1e-4), np.int64(0), 1.0, -1.0,
-        (xo, Po, nu), w, r, make_range_scratch(6, 8),
+        (xo, Po, nu), w, r, make_range_scratch(6, 8), None,
     )  # fmt: skip
     xp_, Pp_, nu_ = np.zeros(8), np.zeros((8, 8)), np.zeros(6)
     ref = range_iekf(x, P, y, var, ANCHORS_XYZ, 0, 6, consts, cols, 50, 1e-4, xp_, Pp_, nu_,

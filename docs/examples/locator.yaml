@@ -56,7 +56,7 @@ gyro_bias_rw_density: 1.0e-10    # random-walk density of b_ω [rad²/s³]
 imu_yaw_error_rw_density: 1.0e-9 # white drift density of δψ [rad²/s]
 
 # --- anchor offsets (docs/anchor-offsets.md): the range error's correlated part, one state per anchor ---
-estimate_anchor_offsets: false   # estimate them (not with +<strategy> configurations or the smoother)
+estimate_anchor_offsets: false   # estimate them (leave-one-out becomes the gate; not with the smoother)
 anchor_offset_white_sigma_m: 0.04  # σ of a range's white error with them (replaces range_sigma_m) [m]
 anchor_offset_sigma_m: 0.056     # stationary σ_o of each offset [m]
 anchor_offset_length_m: 0.053    # its correlation length ℓ in the tag–anchor distance [m]

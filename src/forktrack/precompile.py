@@ -153,7 +153,7 @@ def compile_range_steps(configs: Iterable[str], cfg: LocatorConfig | None = None
                          k.cols.range_angle, k.fs, out)  # fmt: skip
         else:
             robust_range_event(st.x, st.P, st.t, t, s, m, tab, consts, k.cols.range, k.fs, k.rp,
-                               st.bad_streak, out, buf.scratch)  # fmt: skip
+                               st.bad_streak, out, buf.scratch, k.offsets)  # fmt: skip
 
 
 @dataclass(frozen=True)

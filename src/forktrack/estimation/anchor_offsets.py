@@ -32,8 +32,10 @@ every range observes a different offset state, so a batch's column set would be 
 batch; one range at a time keeps the compile-time column count fixed. For independent ranges the
 sequential and the joint update have the same MAP cost; the IEKF relinearises per range. The
 batch NIS reported is the sum of the ranges' NIS (χ² with m degrees of freedom, as the joint
-one). Robust strategies and the RTS smoother do not carry the block (locator.prepare_run and
-smoother.smooth refuse it with a clear error).
+one). Under a robust strategy each range goes through the robust update alone
+(:func:`offset_robust_update`), with leave-one-out replaced by the per-range gate
+(:func:`per_range_strategy`). The RTS smoother does not carry the block (smoother.smooth refuses
+it with a clear error).
 
 Frames and units: world-frame metres; ``aux`` range rows (b_x, b_y, b_z, k) — the anchor [m] and
 its slot k in the run's anchors (column 3, read by :func:`offset_range_update` only).
@@ -41,15 +43,16 @@ its slot k in the run's anchors (column 3, read by :func:`offset_range_update` o
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import namedtuple
 
 import numpy as np
 from numba import njit
 
-from forktrack.errors import ForktrackError
 from forktrack.estimation.column_update import column_iekf, tag_anchor_distance
 from forktrack.estimation.linalg import copy_matrix, copy_vector
+from forktrack.estimation.robust import ST_USED, robust_range_update
 
 #: the block's parameters in the compiled loop: first index o_0, correlation length ℓ [m],
 #: stationary variance σ_o² [m²], and the distance [m] at each anchor's last observation (K,)
@@ -57,14 +60,15 @@ from forktrack.estimation.linalg import copy_matrix, copy_vector
 AnchorOffsets = namedtuple("AnchorOffsets", "base length var d_last")
 
 
-def refuse_robust(config_name: str, strategy) -> None:
-    """The block is not carried by the robust strategies' batch updates: a clear error for a
-    configuration with one (``strategy`` not None)."""
-    if strategy is not None:
-        reason = (
-            f"not available with the robust strategy of {config_name!r} (a configuration without '+...' is)"
-        )
-        raise ForktrackError(reason, field="estimate_anchor_offsets")
+def per_range_strategy(strategy):
+    """The robust strategy as the block runs it. Ranges are applied one at a time, so the
+    leave-one-out test — which compares the ranges of a batch — has nothing to compare; its
+    per-range counterpart, the χ² innovation gate (``robust.gate_probability``), takes its place
+    (``nlos`` = leave-one-out + Huber + classifier becomes gate + Huber + classifier). None and
+    strategies without leave-one-out are returned unchanged."""
+    if strategy is None or not strategy.loo:
+        return strategy
+    return dataclasses.replace(strategy, loo=False, gate=True)
 
 
 def anchor_offsets(base: int, k: int, sigma_m: float, length_m: float) -> AnchorOffsets:
@@ -127,3 +131,49 @@ def offset_range_update(x, P, y, var, aux, s, m, consts, cols, angle, off, max_i
         conv_all = conv_all and conv
         nis_all += nis
     return it_all, conv_all, nis_all
+
+
+@njit(cache=True, error_model="numpy")
+def offset_robust_update(
+    x, P, meas, s, m, consts, cols, settings, evidence, rp, force_open, out, diag, sc, w, off
+):
+    """:func:`offset_range_update` under a robust strategy: for each range its anchor's offset
+    transition, then :func:`~forktrack.estimation.robust.robust_range_update` of that range alone
+    (classifier, gate, IRLS; leave-one-out needs a batch, so it does not act) on ``cols`` +
+    (o_k,), (x, P) ← its posterior. A lost track (``force_open``) inflates the prior of the
+    batch's first range only. Returns (iterations, converged, nis, n_fail, α) as the batch
+    update does: iterations and NIS summed over the ranges used (NIS NaN if none), converged
+    over them, n_fail summed, α the first range's."""
+    aux = meas[2]
+    x_out, P_out, _ = out
+    status = diag[0]
+    it_all = 0
+    conv_all = True
+    nis_all = 0.0
+    used = 0
+    n_fail = 0
+    alpha = 1.0
+    for j in range(s, s + m):
+        k = int(aux[j, 3])
+        i = off.base + k
+        last = off.d_last[k]
+        if last == last:
+            d = tag_anchor_distance(x, aux, j, consts)
+            decay_offset(x, P, i, math.exp(-abs(d - last) / off.length), off.var)
+        oc = cols + (i,)  # noqa: RUF005 (a tuple concatenation numba types; no starred build)
+        it, conv, nis, nf, a = robust_range_update(x, P, meas, j, 1, consts, oc, settings, evidence, rp,
+                                                   force_open and j == s, out, diag, sc, w, i)  # fmt: skip
+        copy_vector(x_out, x)
+        copy_matrix(P_out, P)
+        off.d_last[k] = tag_anchor_distance(x, aux, j, consts)
+        n_fail += nf
+        if j == s:
+            alpha = a
+        if status[j] == ST_USED and it > 0:
+            it_all += it
+            conv_all = conv_all and conv
+            nis_all += nis
+            used += 1
+    if used == 0:
+        return 0, False, np.nan, n_fail, alpha
+    return it_all, conv_all, nis_all, n_fail, alpha

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from forktrack.errors import DataError
-from forktrack.estimation.anchor_offsets import anchor_offsets, refuse_robust, with_anchor_offsets
+from forktrack.estimation.anchor_offsets import anchor_offsets, per_range_strategy, with_anchor_offsets
 from forktrack.estimation.augmented import with_imu_bias
 from forktrack.estimation.config import SENSOR_CONFIGS, LocatorConfig, config_names, parse_config
 from forktrack.estimation.iekf import IekfSettings
@@ -262,7 +262,7 @@ def prepare_run(
     x0, P0 = with_imu_bias(x0, P0, cfg, layout, seeded)
     offsets = None
     if n_offsets:
-        refuse_robust(config_name, strategy)
+        strategy = per_range_strategy(strategy)
         x0, P0 = with_anchor_offsets(x0, P0, n_offsets, cfg.anchor_offset_sigma_m)
         offsets = anchor_offsets(
             layout.offset_base, n_offsets, cfg.anchor_offset_sigma_m, cfg.anchor_offset_length_m

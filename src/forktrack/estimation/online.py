@@ -39,7 +39,7 @@ from enum import IntEnum
 import numpy as np
 
 from forktrack.errors import DataError
-from forktrack.estimation.anchor_offsets import anchor_offsets, refuse_robust, with_anchor_offsets
+from forktrack.estimation.anchor_offsets import anchor_offsets, per_range_strategy, with_anchor_offsets
 from forktrack.estimation.augmented import with_imu_bias
 from forktrack.estimation.config import LocatorConfig, parse_config
 from forktrack.estimation.initialise import InitWindow, initial_state
@@ -137,7 +137,7 @@ class OnlineLocator:
         imu_bias = bool(c.estimate_imu_bias and "imu" in self.sensors)
         n_offsets = len(anchors) if c.estimate_anchor_offsets else 0
         if c.estimate_anchor_offsets:
-            refuse_robust(config_name, self.strategy)
+            self.strategy = per_range_strategy(self.strategy)
             if not n_offsets:
                 raise DataError("needs the anchors when the locator is made (one state each)",
                                 field="estimate_anchor_offsets")  # fmt: skip

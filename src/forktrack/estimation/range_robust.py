@@ -30,13 +30,13 @@ from forktrack.estimation.column_update import (
     THETA,
     accept_trial,
     cholesky_c,
+    event_rows,
     information,
     line_search,
     newton_direction,
     prior_rows,
     range_cost,
     range_posterior,
-    range_rows,
     range_state,
 )
 from forktrack.estimation.motion import wrap_angle
@@ -122,7 +122,7 @@ def deletion_outlier(y, var, m, w, oh, oH, cols, P_hat):
 
 
 @njit(cache=True, error_model="numpy")
-def range_irls(xp, P, y, var, aux, m, consts, cols, settings, mode, kc, loo_thr, out, w_out, r_eff, w):
+def range_irls(xp, P, y, var, aux, m, consts, cols, settings, mode, kc, loo_thr, out, w_out, r_eff, w, ext):
     """IEKF update of ranges 0 … m−1 of ``y``, ``var``, ``aux`` with IRLS weights (IRLS_HUBER,
     IRLS_CAUCHY, or IRLS_NONE: plain) on the columns ``cols``; ``out`` = (x_out, P_out, ν).
 
@@ -134,12 +134,13 @@ def range_irls(xp, P, y, var, aux, m, consts, cols, settings, mode, kc, loo_thr,
     update's), else ``loo_out`` = −1. IRLS_NONE with ``loo_thr`` ≤ 0 is exactly
     :func:`~forktrack.estimation.column_update.range_iekf`. IRLS starts from the least-squares
     solution, so a prior far off does not make every range an outlier of the redescending Cauchy
-    loss."""
+    loss. ``ext``: None, or (one range, m = 1) its anchor offset's state index
+    (column_update.extension_rows)."""
     x_out, P_out, nu_out = out
     n = xp.shape[0]
     k = len(cols)
     max_iter, tol = settings.max_iter, settings.tol
-    oh, oH = prior_rows(xp, P, aux, 0, m, consts, cols, w, None)
+    oh, oH = prior_rows(xp, P, aux, 0, m, consts, cols, w, ext)
     gam = 0.0
     for j in range(m):
         r_eff[j] = var[j]
@@ -171,9 +172,9 @@ def range_irls(xp, P, y, var, aux, m, consts, cols, settings, mode, kc, loo_thr,
             rob = gam
             done = True
             if mode != IRLS_NONE or loo_thr > 0.0:  # IRLS and LOO need h at the LS solution
-                range_rows(x_out, aux, 0, m, consts, cols, w, oh, oH)
+                event_rows(x_out, aux, 0, m, consts, cols, w, oh, oH, ext)
         if not done:
-            accepted, gam_n = line_search(xp, y, r_eff, aux, 0, m, consts, cols, None, -1, gam, tol, x_out, w)
+            accepted, gam_n = line_search(xp, y, r_eff, aux, 0, m, consts, cols, ext, -1, gam, tol, x_out, w)
             if accepted:
                 accept_trial(n, m, k, w)
                 if phase == 1:

@@ -257,7 +257,7 @@ def robust_params(strategy: RobustStrategy | None, rc: RobustConfig, use_cls: bo
 
 @njit(cache=True, error_model="numpy")
 def gate_and_classify(
-    xp, P, meas, s, m, consts, cols, p_soft, p_hard, rp, force_open, status, weight, v_nom, w
+    xp, P, meas, s, m, consts, cols, p_soft, p_hard, rp, force_open, status, weight, v_nom, w, ext
 ):
     """Blocks 1 and 2 over ranges s … s+m−1 of the table ``meas`` = (y, var, aux): the classifier's
     rejections and variance inflation (into ``v_nom``), then the χ² gate per range at the prior
@@ -279,7 +279,7 @@ def gate_and_classify(
                 f = 1.0 + ps * (rp.soft_scale - 1.0) + ph * (rp.hard_scale - 1.0)
                 v_nom[j] = var[s + j] * f
                 weight[s + j] = 1.0 / f
-    oh, oH = prior_rows(xp, P, aux, s, m, consts, cols, w, None)
+    oh, oH = prior_rows(xp, P, aux, s, m, consts, cols, w, ext)
     n_gated = 0
     for j in range(m):
         if status[s + j] != ST_USED:
@@ -307,12 +307,12 @@ def gather(idx, k, meas, s, v_nom, sc):
 
 
 @njit(cache=True, error_model="numpy")
-def inflate_lost_prior(xp, P, k, consts, cols, settings, sc, w):
+def inflate_lost_prior(xp, P, k, consts, cols, settings, sc, w, ext):
     """The prior of a lost track (``RobustConfig.reopen_cycles``): P⁻ ← D P⁻ D with D = diag(√α,
     √α, 1, …), α = NIS / k of a plain update with the k used ranges (when > 1), into sc.Pi;
     returns (sc.Pi, α) with α = 1 when nothing was inflated."""
     res = range_irls(xp, P, sc.ys, sc.vs, sc.auxs, k, consts, cols, settings, np.int64(IRLS_NONE), 1.0,
-                     -1.0, (sc.xs, sc.Ps, sc.nu2), sc.wts, sc.r_eff, w)  # fmt: skip
+                     -1.0, (sc.xs, sc.Ps, sc.nu2), sc.wts, sc.r_eff, w, ext)  # fmt: skip
     alpha = res[2] / k if res[2] == res[2] else 1.0
     Pi = sc.Pi
     if not alpha > 1.0:
@@ -324,7 +324,7 @@ def inflate_lost_prior(xp, P, k, consts, cols, settings, sc, w):
 
 @njit(cache=True, error_model="numpy")
 def robust_range_update(
-    xp, P, meas, s, m, consts, cols, settings, evidence, rp, force_open, out, diag, sc, w
+    xp, P, meas, s, m, consts, cols, settings, evidence, rp, force_open, out, diag, sc, w, ext
 ):
     """One robust UWB update over ranges s … s+m−1 of the table ``meas`` = (y, var, aux)
     (classifier → gate → LOO → IRLS) with the :class:`RobustParams` ``rp`` on the range model's
@@ -335,12 +335,14 @@ def robust_range_update(
     ``(iterations, converged, nis, n_fail, α)`` with n_fail the ranges (not rejected by the
     classifier) failing the χ² gate at the prior — whether or not the strategy applies the gate
     (the lost-track monitor) — and α the factor the position variances of P⁻ were inflated by
-    (1: none; the smoother needs it); iterations 0 with every range rejected."""
+    (1: none; the smoother needs it); iterations 0 with every range rejected. ``ext``: None, or
+    for one range (m = 1) its anchor offset's state index, the last of ``cols``
+    (estimation/anchor_offsets.py)."""
     x_out, P_out, nu = out
     status, weight = diag
     var = meas[1]
     n_gated = gate_and_classify(xp, P, meas, s, m, consts, cols, evidence[0], evidence[1], rp, force_open,
-                                status, weight, sc.v_nom, w)  # fmt: skip
+                                status, weight, sc.v_nom, w, ext)  # fmt: skip
     idx = sc.idx
     k = 0
     for j in range(m):
@@ -355,7 +357,7 @@ def robust_range_update(
     # kernel a second time
     mode = np.int64(IRLS_NONE) if force_open else np.int64(rp.irls_mode)
     gather(idx, k, meas, s, sc.v_nom, sc)
-    Pu, alpha = inflate_lost_prior(xp, P, k, consts, cols, settings, sc, w) if force_open else (P, 1.0)
+    Pu, alpha = inflate_lost_prior(xp, P, k, consts, cols, settings, sc, w, ext) if force_open else (P, 1.0)
     # 3. + 4. one solve: the least-squares phase, the leave-one-out test at its solution, then IRLS
     # (unless IRLS_NONE); a range rejected by leave-one-out is dropped and the update solved again
     # without the test (at most one range per cycle)
@@ -363,7 +365,7 @@ def robust_range_update(
     while True:
         it, conv, nis, _, out_l = range_irls(
             xp, Pu, sc.ys, sc.vs, sc.auxs, k, consts, cols, settings, mode, rp.irls_k,
-            loo_thr if k >= rp.loo_min else -1.0, (x_out, P_out, sc.nu2), sc.wts, sc.r_eff, w,
+            loo_thr if k >= rp.loo_min else -1.0, (x_out, P_out, sc.nu2), sc.wts, sc.r_eff, w, ext,
         )  # fmt: skip
         if out_l < 0:
             break

@@ -46,7 +46,7 @@ import numpy as np
 from numba import njit
 from numba.core.errors import NumbaExperimentalFeatureWarning
 
-from forktrack.estimation.anchor_offsets import offset_range_update
+from forktrack.estimation.anchor_offsets import offset_range_update, offset_robust_update
 from forktrack.estimation.column_update import STRIDE, column_iekf, make_range_scratch, range_columns
 from forktrack.estimation.iekf import (
     IekfSettings,
@@ -186,20 +186,31 @@ def offset_range_event(x, P, t_now, t_ev, s, m, meas, consts, cols, angle, offse
 
 
 @njit(cache=True, error_model="numpy")
-def robust_range_event(x, P, t_now, t_ev, s, m, tab, consts, cols, fs, rp, bad_streak, out, sc):
+def robust_range_event(x, P, t_now, t_ev, s, m, tab, consts, cols, fs, rp, bad_streak, out, sc, offsets):
     """A range event under the robust strategy ``rp``: predict to ``t_ev``, then
     :func:`~forktrack.estimation.robust.robust_range_update` over rows s … s+m−1 of ``tab``
-    (statuses and weights into its columns), (x, P) ← the posterior, and the lost-track monitor
-    ``bad_streak`` (1,) advanced: +1 when at least half the ranges fail the gate, else 0.
-    Returns ``(iterations, converged, nis, rejected, downweighted, α)``, α the lost-track
-    inflation of P⁻'s position variances (1: none)."""
+    (statuses and weights into its columns) — with the anchor-offset block ``offsets``,
+    :func:`~forktrack.estimation.anchor_offsets.offset_robust_update`, one range at a time —
+    (x, P) ← the posterior, and the lost-track monitor ``bad_streak`` (1,) advanced: +1 when at
+    least half the ranges fail the gate, else 0. Returns ``(iterations, converged, nis, rejected,
+    downweighted, α)``, α the lost-track inflation of P⁻'s position variances (1: none)."""
     predict_to(x, P, t_now, t_ev, fs)
     status, weight = tab.status, tab.weight
     xo, Po, nu, rw = out
-    it, conv, nis, nbad, infl = robust_range_update(
-        x, P, (tab.y, tab.var, tab.aux), s, m, consts, cols, fs.iekf, (tab.p_soft, tab.p_hard), rp,
-        bad_streak[0] >= rp.reopen, (xo, Po, nu), (status, weight), sc, rw,
-    )  # fmt: skip
+    meas, evidence, force_open = (
+        (tab.y, tab.var, tab.aux),
+        (tab.p_soft, tab.p_hard),
+        bad_streak[0] >= rp.reopen,
+    )
+    res, diag = (xo, Po, nu), (status, weight)
+    if offsets is None:  # (pruned at compile time: offsets is an argument)
+        it, conv, nis, nbad, infl = robust_range_update(
+            x, P, meas, s, m, consts, cols, fs.iekf, evidence, rp, force_open, res, diag, sc, rw, None
+        )  # fmt: skip
+    else:
+        it, conv, nis, nbad, infl = offset_robust_update(
+            x, P, meas, s, m, consts, cols, fs.iekf, evidence, rp, force_open, res, diag, sc, rw, offsets
+        )  # fmt: skip
     nrej = 0
     ndown = 0
     for j in range(s, s + m):
@@ -282,7 +293,21 @@ def run_events(table, consts, ev, tab, fs, st, rp, track, buf, cols, generic, of
                                                        offsets, fs, out)  # fmt: skip
             else:
                 it, conv, nis, nrej, ndown, infl = robust_range_event(
-                    x, P, t_now, t_ev, s, m, tab, range_consts, cols.range, fs, rp, bad_streak, out, sc
+                    x,
+                    P,
+                    t_now,
+                    t_ev,
+                    s,
+                    m,
+                    tab,
+                    range_consts,
+                    cols.range,
+                    fs,
+                    rp,
+                    bad_streak,
+                    out,
+                    sc,
+                    offsets,
                 )
         elif c == IMU_CODE:
             it, conv, nis = column_event(x, P, t_now, t_ev, s, m, meas, imu_consts, cols.imu, imu_ext,
@@ -335,7 +360,7 @@ def single_event_step(table, consts, code, t_ev, s, m, tab, fs, st, rp, buf, col
                                                    offsets, fs, out)  # fmt: skip
             return it, conv, nis, 0, 0
         res = robust_range_event(st.x, st.P, st.t, t_ev, s, m, tab, consts[code], cols.range, fs, rp,
-                                 st.bad_streak, out, buf.scratch)  # fmt: skip
+                                 st.bad_streak, out, buf.scratch, offsets)  # fmt: skip
         return res[0], res[1], res[2], res[3], res[4]
     if code == IMU_CODE:  # (two calls: the column tuples' types differ)
         it, conv, nis = model_event(table, consts, code, st.x, st.P, st.t, t_ev, s, m, meas, cols.imu,

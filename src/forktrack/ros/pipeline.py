@@ -33,7 +33,6 @@ import numpy as np
 
 from forktrack.anchor_ids import as_id_array, canonical_id, ros_anchor_numbers
 from forktrack.errors import DataError, ForktrackError
-from forktrack.estimation.anchor_offsets import refuse_robust
 from forktrack.estimation.config import LocatorConfig, parse_config
 from forktrack.estimation.online import OnlineLocator, Step
 from forktrack.io import ros_msgs as rm
@@ -253,13 +252,12 @@ class Pipeline:
             self.log.warning("meta: not a JSON std_msgs/String; ignored")
 
     def _check_anchor_offsets(self) -> None:
-        """The anchor offsets (docs/anchor-offsets.md) need a fixed anchor list and no robust
-        strategy: refused at start, not at the first range."""
+        """The anchor offsets (docs/anchor-offsets.md) need a fixed anchor list: refused at start,
+        not at the first range."""
         if not self.s.anchors_csv:
             reason = ("estimate_anchor_offsets needs a fixed anchor list (one state per anchor): give "
                       "--anchors; the MarkerArray's list can change while the node runs")  # fmt: skip
             raise ForktrackError(reason, field="--locator-config")
-        refuse_robust(self.s.config, parse_config(self.s.config)[1])
 
     # --- processing -----------------------------------------------------------------------------------
     def make_locator(self) -> OnlineLocator:
