@@ -139,6 +139,9 @@ def main() -> None:
         f"  uwb + anchor offsets  : {rate_o:12,.0f} updates/s (12 states, one range at a time, "
         f"mean {it_o:.2f})"
     )
+    time_locator(a4, circle_ranges(a4, 200), repeats=1, config="uwb+nlos", offsets=True)
+    rate_on, it_on = time_locator(a4, rng4, config="uwb+nlos", offsets=True)
+    print(f"  uwb+nlos + offsets    : {rate_on:12,.0f} updates/s (gate + Huber per range, mean {it_on:.2f})")
     print("\ncost vs number of anchors (20,000 cycles)")
     print(f"  {'anchors':>8} {'updates/s':>12} {'µs/update':>10} {'iters':>6}")
     for n in (4, 8, 16, 32):
