@@ -2,17 +2,18 @@
 
 A UWB range's error is not white. The channel's offset curve (the gtec tables: offset_c(L) per
 0.1 m row, jumping by up to ~0.2 m between rows) makes the bias-corrected range err by a
-deterministic function of the distance (channel/correction_error.py measures it: σ ≈ 0.055 m with a
-correlation length of ≈ 0.055 m on gtec-2020 LOS, against a white part of ≈ 0.042 m), and real
+deterministic function of the distance (channel/correction_error.py measures it on gtec-2020 LOS
+over 4–12 m: σ 0.056 m with a correlation length of 0.053 m, against a white part of 0.040 m), and real
 anchors add their own antenna delays and multipath, slowly varying with the geometry. Along a route
 the distance to an anchor changes slowly — not at all while the truck waits — so a filter that
 takes these errors as white believes its position, and through it the heading and the IMU biases,
-far more than it should (docs/tuning.md, "Why the yaw drift was over-confident").
+far more than it should (docs/anchor-offsets.md, "Why").
 
 The model (``LocatorConfig.estimate_anchor_offsets``): one state o_k [m] per anchor k, after
 every other block of the state (motion.StateLayout.offset_base), with
 
-    r_j = ‖(p_tag, z̄) − a_k‖ + b + o_k + v_j,     v_j ~ N(0, σ_r²) white,
+    r_j = ‖(p_tag, z̄) − a_k‖ + b + o_k + v_j,     v_j ~ N(0, σ_w²) white
+    (σ_w = ``anchor_offset_white_sigma_m``),
 
 and o_k a first-order Gauss–Markov process *in the distance* d_k = ‖(p_tag, z̄) − a_k‖ rather than
 in time: between two observations of anchor k at distances d and d′,
@@ -38,7 +39,8 @@ one). Under a robust strategy each range goes through the robust update alone
 it with a clear error).
 
 Frames and units: world-frame metres; ``aux`` range rows (b_x, b_y, b_z, k) — the anchor [m] and
-its slot k in the run's anchors (column 3, read by :func:`offset_range_update` only).
+its slot k in the run's anchors (column 3, read by :func:`offset_range_update` and
+:func:`offset_robust_update` only).
 """
 
 from __future__ import annotations
