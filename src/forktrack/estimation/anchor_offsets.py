@@ -78,6 +78,26 @@ def anchor_offsets(base: int, k: int, sigma_m: float, length_m: float) -> Anchor
     return AnchorOffsets(int(base), float(length_m), float(sigma_m) ** 2, np.full(int(k), np.nan))
 
 
+def range_levels(cfg) -> tuple[float, float]:
+    """(a range's σ in the updates [m], the variance [m²] the initial fix adds to each range) of
+    ``cfg``: (``range_sigma_m``, 0) without the block; with it (``anchor_offset_white_sigma_m``,
+    σ_o²) — the updates see the white part, the fix, which has no offset states, the whole
+    error."""
+    if not cfg.estimate_anchor_offsets:
+        return cfg.range_sigma_m, 0.0
+    return cfg.anchor_offset_white_sigma_m, cfg.anchor_offset_sigma_m**2
+
+
+def start_offsets(
+    x0: np.ndarray, P0: np.ndarray, layout, cfg
+) -> tuple[np.ndarray, np.ndarray, AnchorOffsets]:
+    """The prior (x0, P0) extended by the block of ``layout`` (:func:`with_anchor_offsets`) and its
+    :class:`AnchorOffsets` record, none observed yet, with ``cfg``'s levels."""
+    k = layout.anchor_offsets
+    x, P = with_anchor_offsets(x0, P0, k, cfg.anchor_offset_sigma_m)
+    return x, P, anchor_offsets(layout.offset_base, k, cfg.anchor_offset_sigma_m, cfg.anchor_offset_length_m)
+
+
 def with_anchor_offsets(
     x0: np.ndarray, P0: np.ndarray, k: int, sigma_m: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -104,10 +124,24 @@ def decay_offset(x, P, i, phi, var):
 
 
 @njit(cache=True, error_model="numpy")
+def observe_offset(x, P, aux, j, consts, off):
+    """Before range row j's update: its anchor's slot k and offset state i = o_0 + k, with o_k's
+    transition applied (:func:`decay_offset`, φ = exp(−|d − d_last|/ℓ) at the prior distance d;
+    none at the anchor's first observation). After the update the caller sets
+    ``off.d_last[k]`` to the posterior distance (:func:`tag_anchor_distance`)."""
+    k = int(aux[j, 3])
+    i = off.base + k
+    last = off.d_last[k]
+    if last == last:  # observed before: the distance since then decorrelates o_k
+        d = tag_anchor_distance(x, aux, j, consts)
+        decay_offset(x, P, i, math.exp(-abs(d - last) / off.length), off.var)
+    return k, i
+
+
+@njit(cache=True, error_model="numpy")
 def offset_range_update(x, P, y, var, aux, s, m, consts, cols, angle, off, max_iter, tol, xo, Po, nu, w):
     """Ranges s … s+m−1 one after the other: for each, its anchor's offset transition
-    (:func:`decay_offset` with φ = exp(−|d − d_last|/ℓ) at the prior distance d; none at the
-    anchor's first observation), then the IEKF on ``cols`` + (o_k,), (x, P) ← its posterior, and
+    (:func:`observe_offset`), then the IEKF on ``cols`` + (o_k,), (x, P) ← its posterior, and
     d_last ← the posterior distance. (x, P) are advanced in place; (xo, Po, nu, w) are the
     column kernel's outputs and scratch. Returns (iterations, converged, nis) summed over the
     ranges (converged: all of them)."""
@@ -115,12 +149,7 @@ def offset_range_update(x, P, y, var, aux, s, m, consts, cols, angle, off, max_i
     conv_all = True
     nis_all = 0.0
     for j in range(s, s + m):
-        k = int(aux[j, 3])
-        i = off.base + k
-        last = off.d_last[k]
-        if last == last:  # observed before: the distance since then decorrelates o_k
-            d = tag_anchor_distance(x, aux, j, consts)
-            decay_offset(x, P, i, math.exp(-abs(d - last) / off.length), off.var)
+        k, i = observe_offset(x, P, aux, j, consts, off)
         oc = cols + (i,)  # noqa: RUF005 (a tuple concatenation numba types; no starred build)
         # ext = i: the range's rows with x_i added to h (column_update.extension_rows)
         it, conv, nis = column_iekf(
@@ -156,12 +185,7 @@ def offset_robust_update(
     n_fail = 0
     alpha = 1.0
     for j in range(s, s + m):
-        k = int(aux[j, 3])
-        i = off.base + k
-        last = off.d_last[k]
-        if last == last:
-            d = tag_anchor_distance(x, aux, j, consts)
-            decay_offset(x, P, i, math.exp(-abs(d - last) / off.length), off.var)
+        k, i = observe_offset(x, P, aux, j, consts, off)
         oc = cols + (i,)  # noqa: RUF005 (a tuple concatenation numba types; no starred build)
         it, conv, nis, nf, a = robust_range_update(x, P, meas, j, 1, consts, oc, settings, evidence, rp,
                                                    force_open and j == s, out, diag, sc, w, i)  # fmt: skip

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from forktrack.errors import DataError
-from forktrack.estimation.anchor_offsets import anchor_offsets, per_range_strategy, with_anchor_offsets
+from forktrack.estimation.anchor_offsets import per_range_strategy, range_levels, start_offsets
 from forktrack.estimation.augmented import with_imu_bias
 from forktrack.estimation.config import SENSOR_CONFIGS, LocatorConfig, config_names, parse_config
 from forktrack.estimation.iekf import IekfSettings
@@ -233,8 +233,9 @@ def prepare_run(
     if strategy is not None and strategy.evidence_required and evidence is None:
         raise DataError(f"configuration {config_name!r} needs per-range NLOS evidence", field="evidence")
     counts: dict[str, int] = {}
-    if cfg.estimate_anchor_offsets and range_sigma_m is None:  # the white part (anchor_offsets.py)
-        range_sigma_m = np.asarray(cfg.anchor_offset_white_sigma_m, float)
+    sigma_default, fix_extra_var = range_levels(cfg)  # (the anchor offsets change both)
+    if range_sigma_m is None:
+        range_sigma_m = np.asarray(sigma_default, float)
     uwb, kept = prepare_ranges(anchors, ranges, range_sigma_m, cfg, counts)
     rows = {s.name: s.prepare(by_name[s.stream], cfg, counts) for s in others}
     yaw = next(
@@ -245,9 +246,7 @@ def prepare_run(
         ),
         None,
     )
-    init_uwb = uwb
-    if cfg.estimate_anchor_offsets:  # the fix sees each range's whole error: white + its offset
-        init_uwb = (*uwb[:4], uwb[4] + cfg.anchor_offset_sigma_m**2, *uwb[5:])
+    init_uwb = (*uwb[:4], uwb[4] + fix_extra_var, *uwb[5:]) if fix_extra_var else uwb
     init = _initialise(anchors.positions(), init_uwb, yaw, cfg, counts, init_window_s)
     if init is None:
         return _empty_estimate(counts, len(ranges), sensors)
@@ -263,10 +262,7 @@ def prepare_run(
     offsets = None
     if n_offsets:
         strategy = per_range_strategy(strategy)
-        x0, P0 = with_anchor_offsets(x0, P0, n_offsets, cfg.anchor_offset_sigma_m)
-        offsets = anchor_offsets(
-            layout.offset_base, n_offsets, cfg.anchor_offset_sigma_m, cfg.anchor_offset_length_m
-        )
+        x0, P0, offsets = start_offsets(x0, P0, layout, cfg)
         uwb = (*uwb[:6], np.column_stack([uwb[6], uwb[2]]))  # aux column 3: the anchor's slot
     tab, ev, n_range = event_tables(uwb, b0, t0, rows, counts, evidence, kept, strategy)
     n_out = ev.code.shape[0] + 1

@@ -92,16 +92,19 @@ class StateLayout:
     anchor_offsets: int = 0
 
     @property
+    def _fixed_n(self) -> int:
+        """Length of the state before the anchor-offset block."""
+        return N_STATE + int(self.range_bias) + IMU_BIAS_STATES * int(self.imu_bias)
+
+    @property
     def n(self) -> int:
         """State length."""
-        return N_STATE + int(self.range_bias) + IMU_BIAS_STATES * int(self.imu_bias) + self.anchor_offsets
+        return self._fixed_n + self.anchor_offsets
 
     @property
     def offset_base(self) -> int:
         """Index of o_0 (the anchor-offset block's first state, after every other block), or −1."""
-        if not self.anchor_offsets:
-            return -1
-        return N_STATE + int(self.range_bias) + IMU_BIAS_STATES * int(self.imu_bias)
+        return self._fixed_n if self.anchor_offsets else -1
 
     @property
     def range_index(self) -> int:

@@ -39,7 +39,7 @@ from enum import IntEnum
 import numpy as np
 
 from forktrack.errors import DataError
-from forktrack.estimation.anchor_offsets import anchor_offsets, per_range_strategy, with_anchor_offsets
+from forktrack.estimation.anchor_offsets import per_range_strategy, range_levels, start_offsets
 from forktrack.estimation.augmented import with_imu_bias
 from forktrack.estimation.config import LocatorConfig, parse_config
 from forktrack.estimation.initialise import InitWindow, initial_state
@@ -291,16 +291,13 @@ class OnlineLocator:
         if not keep.any():
             self.counts["uwb_cycles_empty"] += 1
             return Step.SKIPPED
-        if sigma_m is None:  # with the anchor offsets, the white part (anchor_offsets.py)
-            c = self.cfg
-            sigma_m = c.anchor_offset_white_sigma_m if self.layout.anchor_offsets else c.range_sigma_m
-        sigma = np.broadcast_to(np.asarray(sigma_m, float), r.shape)
+        sigma_default, fix_extra_var = range_levels(self.cfg)  # (the anchor offsets change both)
+        sigma = np.broadcast_to(np.asarray(sigma_default if sigma_m is None else sigma_m, float), r.shape)
         if not np.all(sigma[keep] > 0):
             raise DataError("range sigma must be > 0 for every used range", field="range_sigma_m")
         rows, r, var = np.ascontiguousarray(rows[keep]), np.ascontiguousarray(r[keep]), sigma[keep] ** 2
-        if not self.initialised:  # with the anchor offsets the fix sees white + offset variance
-            extra = self.cfg.anchor_offset_sigma_m**2 if self.layout.anchor_offsets else 0.0
-            return self._initialise(t, rows, r, var + extra)
+        if not self.initialised:
+            return self._initialise(t, rows, r, var + fix_extra_var)
         use_cls = self.strategy is not None and self.strategy.classifier and p_soft is not None
         ev = (
             (
@@ -327,11 +324,7 @@ class OnlineLocator:
             x0, P0 = with_range_bias(x0, P0, self.cfg.range_bias_sigma_m)
         x0, P0 = with_imu_bias(x0, P0, self.cfg, self.layout, bool(np.isfinite(self._prior_imu_yaw)))
         if self.layout.anchor_offsets:
-            c, k = self.cfg, self.layout.anchor_offsets
-            x0, P0 = with_anchor_offsets(x0, P0, k, c.anchor_offset_sigma_m)
-            self._offsets = anchor_offsets(
-                self.layout.offset_base, k, c.anchor_offset_sigma_m, c.anchor_offset_length_m
-            )
+            x0, P0, self._offsets = start_offsets(x0, P0, self.layout, self.cfg)
         self._st.x[:], self._st.P[:, :] = x0, P0
         self._st.t[0] = self._t0 = float(t)
         self._st.bad_streak[0] = 0
